@@ -1,0 +1,91 @@
+"""Command line: ``python -m physics solve [SLIDER] [--load-gf G] [--protrusion-nm TP] ...``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            return {"real": obj.real.tolist(), "imag": obj.imag.tolist()}
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    return obj
+
+
+def equilibrium_record(eq) -> dict:
+    keys = ["converged", "iterations", "factorizations", "message", "protrusion_nm", "fh_transducer_nm",
+            "min_spacing_nm", "h_te_nm", "pitch_urad", "roll_urad", "forces", "torques", "stiffness",
+            "eigenvalues", "det_k", "min_sym_eigenvalue", "stable"]
+    return {k: _jsonable(getattr(eq, k)) for k in keys}
+
+
+def _cmd_solve(args) -> int:
+    from . import GridSettings, load_slider, solve_equilibrium
+
+    slider = load_slider(args.slider)
+    conditions = slider.conditions
+    if args.load_gf is not None:
+        conditions = conditions.with_load_gf(args.load_gf)
+    if args.speed_m_s is not None:
+        conditions = dataclasses.replace(conditions, speed_m_s=args.speed_m_s)
+    if args.slip is not None:
+        conditions = dataclasses.replace(conditions, slip=args.slip)
+    grid = GridSettings()
+    grid = dataclasses.replace(grid, nx=args.nx or grid.nx, ny=args.ny or grid.ny)
+    eq = solve_equilibrium(slider, conditions, grid=grid, protrusion_nm=args.protrusion_nm)
+    if args.json:
+        print(json.dumps({"slider": slider.name, "load_gf": conditions.load_gf,
+                          "speed_m_s": conditions.speed_m_s, "slip": conditions.slip,
+                          **equilibrium_record(eq)}, indent=2))
+    else:
+        print(f"slider {slider.name}: load {conditions.load_gf:g} gf, speed {conditions.speed_m_s:g} m/s, "
+              f"slip {conditions.slip}")
+        print(eq.summary())
+    if args.plot:
+        from .plots import plot_equilibrium
+
+        paths = plot_equilibrium(eq, Path(args.plot), title=slider.name)
+        print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr if args.json else sys.stdout)
+    return 0 if eq.converged else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m physics", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("solve", help="equilibrium flying attitude of a slider")
+    s.add_argument("slider", nargs="?", default="femto-public",
+                   help="built-in slider name or JSON slider file (default femto-public)")
+    s.add_argument("--load-gf", type=float, default=None, help="suspension load (gf); default: the slider's")
+    s.add_argument("--speed-m-s", type=float, default=None, help="disk speed (m/s); default: the slider's")
+    s.add_argument("--slip", choices=["fk", "first_order", "continuum"], default=None)
+    s.add_argument("--protrusion-nm", type=float, default=0.0, help="thermal protrusion peak TP (nm)")
+    s.add_argument("--nx", type=int, default=None, help="grid nodes along the length")
+    s.add_argument("--ny", type=int, default=None, help="grid nodes across the width")
+    s.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    s.add_argument("--plot", metavar="DIR", default=None, help="save pressure and spacing maps (PNG) here")
+    s.set_defaults(func=_cmd_solve)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

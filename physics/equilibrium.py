@@ -1,0 +1,455 @@
+"""Pressure solves and equilibrium flying attitude by Newton's method.
+
+One residual/Jacobian (:class:`physics.reynolds.ReynoldsModel`) serves everything here:
+
+* :func:`solve_pressure` - the air bearing at a fixed attitude (Newton on P).
+* :func:`solve_equilibrium` - pressure and attitude (h_te, pitch, roll) together, Newton on
+  the bordered system [R(P, q) = 0; G(P, q) = 0] where G is the force and torque balance
+  about the pivot.  Each iteration factorizes the sparse dR/dP once and eliminates the
+  three attitude unknowns through a 3x3 Schur complement.
+* The stiffness is the same Schur complement at the solution: by the implicit function
+  theorem dG/dq with the pressure re-equilibrated is S = G_q - G_P R_P^-1 R_q.
+
+Sign conventions (spec §1, §5): pitch > 0 lifts the leading edge, roll > 0 lowers the
+y = B side, torques about the pivot are positive in the sense that increases pitch/roll.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .grid import GridSettings
+from .reynolds import H_REF, N_VARS, ReynoldsModel
+
+NM, URAD = 1e-9, 1e-6
+
+# Newton variables are scaled so that one unit is ~H_REF of spacing somewhere on the slider
+def _var_scale(model: ReynoldsModel) -> np.ndarray:
+    return np.array([H_REF, H_REF / model.L, H_REF / model.B, H_REF])
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Newton controls.  ``tol`` bounds the final scaled step (pressure in units of p_a,
+    attitude in units of 10 nm of spacing); ``max_iter`` caps the iterations."""
+
+    tol: float = 1e-8
+    max_iter: int = 60
+    reuse_factorization: bool = True
+
+
+@dataclass
+class PressureField:
+    """Nodal fields on the solver grid: ``p_pa`` (absolute pressure) and ``spacing_m``
+    (true local spacing, may be <= 0 under a protrusion), shapes (len(x_m), len(y_m))."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    p_pa: np.ndarray
+    spacing_m: np.ndarray
+
+
+@dataclass
+class PressureResult(PressureField):
+    lift_n: float = math.nan
+    pitch_torque_nm: float = math.nan
+    roll_torque_nm: float = math.nan
+    shear_n: tuple[float, float] = (math.nan, math.nan)
+    converged: bool = False
+    iterations: int = 0
+    factorizations: int = 0
+    message: str = ""
+
+
+# ---------------------------------------------------------------------------------------
+_MODEL_CACHE: dict = {}
+
+
+def get_model(slider, conditions=None, grid=None, profile="B") -> ReynoldsModel:
+    """A (cached) :class:`ReynoldsModel` for this slider, conditions, grid and profile."""
+    conditions = conditions or slider.conditions
+    grid = grid or GridSettings()
+    key = (id(slider), conditions, grid, profile if not callable(profile) else id(profile))
+    hit = _MODEL_CACHE.get(key)
+    if hit is not None and hit[0] is slider:
+        return hit[1]
+    shape = None
+    if slider.protrusion is not None or callable(profile):
+        shape = slider.protrusion_map(profile)
+    model = ReynoldsModel(slider, conditions, grid, protrusion=shape)
+    if len(_MODEL_CACHE) > 16:
+        _MODEL_CACHE.pop(next(iter(_MODEL_CACHE)))
+    _MODEL_CACHE[key] = (slider, model)
+    return model
+
+
+def _step_limit(model: ReynoldsModel, P, dP, v, dv) -> float:
+    """Largest step fraction <= 1 keeping pressures positive and spacings sane."""
+    alpha = 1.0
+    neg = dP < 0
+    if np.any(neg):
+        alpha = min(alpha, float(np.min(0.8 * P[neg] / -dP[neg])))
+    if np.any(dv[:3]):
+        h = model.node_h0 + model.node_c @ v
+        dh = model.node_c @ dv
+        guard = np.maximum(h, 0.5e-9 / H_REF)
+        down = dh < 0
+        if np.any(down):
+            alpha = min(alpha, float(np.min(0.5 * guard[down] / -dh[down])))
+        up = dh > 0
+        if np.any(up):
+            alpha = min(alpha, float(np.min(np.maximum(guard[up], 5e-9 / H_REF) / dh[up])))
+    return alpha
+
+
+@dataclass
+class _Balance:
+    """Force balance G (3,) nondimensional, with G_P (3, n) and G_v (3, 4)."""
+
+    G: np.ndarray
+    G_P: np.ndarray
+    G_v: np.ndarray
+    shear: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+
+def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) -> _Balance:
+    """Net force and torques about the pivot, nondimensional, incl. shear, static
+    torques, load and the optional ``extra(v) -> (G, G_v, info)`` (interface forces)."""
+    pa, L, B = model.pa, model.L, model.B
+    T = model.slider.thickness_m
+    sh, sh_P, sh_v = model.shear(p_int, v, jacobian=ev.R_P is not None)
+    scale = np.array([pa * L * B, pa * L * L * B, pa * L * B * B])
+    G = ev.W.copy()
+    # in-plane forces on the ABS act a thickness T below the pivot: +x drag lowers pitch
+    G[1] += -T * sh[0] / scale[1]
+    G[2] += -T * sh[1] / scale[2]
+    G[0] -= conditions.load_n / scale[0]
+    G[1] += conditions.pitch_static_torque_nm / scale[1]
+    G[2] += conditions.roll_static_torque_nm / scale[2]
+    G_P = G_v = None
+    if ev.R_P is not None:
+        G_P = ev.W_P.copy()
+        G_P[1] += -T * sh_P[0] / scale[1]
+        G_P[2] += -T * sh_P[1] / scale[2]
+        G_v = ev.W_v.copy()
+        G_v[1] += -T * sh_v[0] / scale[1]
+        G_v[2] += -T * sh_v[1] / scale[2]
+    info = {}
+    if extra is not None:
+        g, g_v, info = extra(v)
+        G = G + g / scale
+        if G_v is not None:
+            G_v = G_v + g_v / scale[:, None]
+    return _Balance(G, G_P, G_v, sh, info)
+
+
+@dataclass
+class NewtonResult:
+    p_int: np.ndarray
+    v: np.ndarray
+    converged: bool
+    iterations: int
+    factorizations: int
+    message: str
+    lu: object = None
+    ev: object = None
+    bal: _Balance | None = None
+
+
+def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
+           settings: SolverSettings, extra=None, pressure_first: float | None = None) -> NewtonResult:
+    """Damped Newton on R(P, v) = 0 and, for the ``free`` entries of v, the force balance.
+
+    ``free`` = () solves the pressure at fixed v; (0, 1, 2) the equilibrium.  A Jacobian
+    factorization is reused for a second step when the previous step was a full one and
+    contracted well (cheap chord step), which saves factorizations near convergence.
+
+    With ``pressure_first`` (a cold start from ambient pressure, where the attitude
+    sensitivities of the pressure vanish and the bordered system is singular), the first
+    steps solve the pressure alone until the step is below that value.
+    """
+    scale = _var_scale(model)
+    all_free = list(free)
+    free = [] if pressure_first is not None else all_free
+    p = np.array(p_int, float)
+    v = np.array(v, float)
+    nfac = 0
+    lu = None
+    last_ev = last_bal = None
+    prev_norm = math.inf
+    reuse = False
+    for it in range(1, settings.max_iter + 1):
+        ev = model.evaluate(p, v, jacobian=not reuse)
+        bal = force_balance(model, ev, p, v, conditions, extra) if free else None
+        if reuse and free and last_bal is None:
+            reuse = False
+            ev = model.evaluate(p, v)
+            bal = force_balance(model, ev, p, v, conditions, extra)
+        if not reuse:
+            try:
+                lu = spla.splu(ev.R_P, permc_spec="COLAMD")
+            except RuntimeError as exc:  # singular factor
+                return NewtonResult(p, v, False, it, nfac, f"singular Jacobian: {exc}")
+            nfac += 1
+            last_ev, last_bal = ev, bal
+        if free:
+            Rv = last_ev.R_v[:, free] * scale[free]
+            rhs = np.column_stack([-ev.R, -Rv])
+            Z = lu.solve(rhs)
+            dp0, Zq = Z[:, 0], Z[:, 1:]
+            S = last_bal.G_v[:, free] * scale[free] + last_bal.G_P @ Zq
+            try:
+                dq = np.linalg.solve(S, -bal.G - last_bal.G_P @ dp0)
+            except np.linalg.LinAlgError:
+                return NewtonResult(p, v, False, it, nfac, "singular attitude Schur complement")
+            dp = dp0 + Zq @ dq
+            dv = np.zeros(N_VARS)
+            dv[free] = dq * scale[free]
+        else:
+            dp = lu.solve(-ev.R)
+            dq = np.zeros(0)
+            dv = np.zeros(N_VARS)
+        if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(dv))):
+            return NewtonResult(p, v, False, it, nfac, "non-finite Newton step")
+        step_norm = max(float(np.max(np.abs(dp), initial=0.0)), float(np.max(np.abs(dq), initial=0.0)))
+        alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
+        p = p + alpha * dp
+        v = v + alpha * dv
+        if len(free) < len(all_free):
+            if step_norm < pressure_first:
+                free = all_free
+                reuse = False
+                prev_norm = math.inf
+                continue
+        elif alpha == 1.0 and step_norm < settings.tol:
+            return NewtonResult(p, v, True, it, nfac, "converged", lu, last_ev, last_bal)
+        # reuse the factorization for the next step only when Newton is clearly
+        # converging (full step, strong contraction); otherwise refactorize
+        reuse = (settings.reuse_factorization and not reuse and alpha == 1.0
+                 and step_norm < 0.1 * prev_norm and step_norm < 1e-3)
+        prev_norm = step_norm
+    return NewtonResult(p, v, False, settings.max_iter, nfac,
+                        f"no convergence in {settings.max_iter} Newton iterations "
+                        f"(last scaled step {step_norm:.2e})", lu, last_ev, last_bal)
+
+
+# ---------------------------------------------------------------------------------------
+def _validate_attitude(h_te_nm, pitch_urad, roll_urad):
+    for name, val in (("h_te_nm", h_te_nm), ("pitch_urad", pitch_urad), ("roll_urad", roll_urad)):
+        if not (isinstance(val, (int, float, np.floating, np.integer)) and math.isfinite(val)):
+            raise ValueError(f"{name} must be a finite number, got {val!r}")
+
+
+def _check_profile_tp(protrusion_nm):
+    if not (isinstance(protrusion_nm, (int, float, np.floating, np.integer)) and math.isfinite(protrusion_nm)):
+        raise ValueError(f"protrusion_nm must be a finite number, got {protrusion_nm!r}")
+
+
+def _pressure_field(model, p_int, v) -> PressureField:
+    P = model.full_pressure(p_int).reshape(model.shape) * model.pa
+    return PressureField(model.x.copy(), model.y.copy(), P, model.node_spacing(v))
+
+
+def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
+                   conditions=None, grid: GridSettings | None = None, protrusion_nm: float = 0.0,
+                   profile="B", settings: SolverSettings | None = None,
+                   start: PressureResult | None = None) -> PressureResult:
+    """Air-bearing pressure at a fixed attitude.
+
+    ``h_te_nm`` is the spacing of the ABS plane at the trailing-edge centre (nm),
+    ``pitch_urad`` / ``roll_urad`` the attitude (µrad).  Returns absolute pressure on the
+    grid, the net lift (N, pressure minus ambient), pitch and roll torques about the pivot
+    (N m, pressure only) and the air shear force (N).  Raises ``ValueError`` when the
+    slider surface touches or cuts the disk (spacing <= 0 anywhere), since the air bearing
+    alone is meaningless there.
+    """
+    _validate_attitude(h_te_nm, pitch_urad, roll_urad)
+    _check_profile_tp(protrusion_nm)
+    conditions = conditions or slider.conditions
+    settings = settings or SolverSettings()
+    model = get_model(slider, conditions, grid, profile)
+    v = np.array([h_te_nm * NM, pitch_urad * URAD, roll_urad * URAD, protrusion_nm * NM])
+    h = model.node_spacing(v)
+    if h_te_nm <= 0 or h.min() <= 0:
+        raise ValueError(
+            f"spacing must be > 0 everywhere for an air-bearing solve: h_te_nm={h_te_nm}, "
+            f"minimum spacing {h.min() / NM:.3g} nm at pitch {pitch_urad} urad, roll {roll_urad} urad")
+    if start is not None and start.p_pa.shape == model.shape:
+        p0 = (start.p_pa / model.pa).ravel()[model.interior]
+    else:
+        p0 = np.ones(model.n)
+    res = newton(model, p0, v, (), conditions, settings)
+    ev = model.evaluate(res.p_int, res.v, jacobian=False)
+    sh = model.shear(res.p_int, res.v, jacobian=False)[0]
+    pa, L, B = model.pa, model.L, model.B
+    fld = _pressure_field(model, res.p_int, res.v)
+    return PressureResult(
+        fld.x_m, fld.y_m, fld.p_pa, fld.spacing_m,
+        lift_n=float(ev.W[0] * pa * L * B),
+        pitch_torque_nm=float(ev.W[1] * pa * L * L * B),
+        roll_torque_nm=float(ev.W[2] * pa * L * B * B),
+        shear_n=(float(sh[0]), float(sh[1])),
+        converged=res.converged, iterations=res.iterations,
+        factorizations=res.factorizations, message=res.message)
+
+
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Equilibrium:
+    """Equilibrium flying attitude and its stability.
+
+    Attitude: ``h_te_nm`` (ABS-plane spacing at the trailing-edge centre), ``pitch_urad``,
+    ``roll_urad``; ``fh_transducer_nm`` the spacing at the transducer, ``min_spacing_nm`` d*.
+    ``forces`` (N): air-bearing lift, air shear, load (and interface parts when present);
+    ``torques`` (N m about the pivot).  ``stiffness`` K (3x3, N/m) is
+    -d(F, T_pitch/L, T_roll/B)/d(z, L pitch, B roll), z the spacing at the pivot, with the
+    air pressure re-equilibrated (spec §5); ``stable`` when all eigenvalues of K have a
+    positive real part.
+    """
+
+    h_te_nm: float
+    pitch_urad: float
+    roll_urad: float
+    protrusion_nm: float
+    fh_transducer_nm: float
+    min_spacing_nm: float
+    forces: dict
+    torques: dict
+    stiffness: np.ndarray
+    eigenvalues: np.ndarray
+    det_k: float
+    min_sym_eigenvalue: float
+    stable: bool
+    converged: bool
+    iterations: int
+    factorizations: int
+    message: str
+    pressure: PressureField
+    # internal state for warm starts and continuation
+    _model: ReynoldsModel = field(repr=False, default=None)
+    _p: np.ndarray = field(repr=False, default=None)
+    _v: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def attitude(self) -> tuple[float, float, float]:
+        return self.h_te_nm, self.pitch_urad, self.roll_urad
+
+    def summary(self) -> str:
+        from .report import format_equilibrium
+
+        return format_equilibrium(self)
+
+
+def pivot_transform(model: ReynoldsModel) -> np.ndarray:
+    """d(h_te, pitch, roll)/d(z, L pitch, B roll): z is the spacing at the pivot."""
+    L, B = model.L, model.B
+    xp, yp = model.slider.pivot_m
+    return np.array([[1.0, -(L - xp) / L, (yp - B / 2) / B],
+                     [0.0, 1.0 / L, 0.0],
+                     [0.0, 0.0, 1.0 / B]])
+
+
+def stiffness_from_schur(model: ReynoldsModel, S_si: np.ndarray) -> np.ndarray:
+    """K (N/m) from dG/d(h_te, pitch, roll) in SI (G nondimensional)."""
+    pa, L, B = model.pa, model.L, model.B
+    # f = (F, T_theta / L, T_phi / B) = p_a L B * G
+    return -pa * L * B * S_si @ pivot_transform(model)
+
+
+def total_sensitivity(model: ReynoldsModel, nr: NewtonResult, cols=(0, 1, 2, 3)) -> np.ndarray:
+    """dG/dv_k (SI) with the pressure re-equilibrated, from the last factorization."""
+    cols = list(cols)
+    Z = nr.lu.solve(-nr.ev.R_v[:, cols])
+    return nr.bal.G_v[:, cols] + nr.bal.G_P @ Z
+
+
+def _stability(K: np.ndarray):
+    eig = np.linalg.eigvals(K)
+    eig = eig[np.argsort(eig.real)]
+    sym = np.linalg.eigvalsh(0.5 * (K + K.T))
+    return eig, float(np.linalg.det(K)), float(sym.min()), bool(np.all(eig.real > 0))
+
+
+def default_start(slider) -> np.ndarray:
+    """Cold-start attitude: 15 nm at the trailing edge, 100 µrad pitch, zero roll."""
+    return np.array([15e-9, 100e-6, 0.0])
+
+
+def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float, extra=None) -> Equilibrium:
+    pa, L, B = model.pa, model.L, model.B
+    p, v = nr.p_int, nr.v
+    ev = model.evaluate(p, v, jacobian=False)
+    bal = force_balance(model, ev, p, v, conditions, extra)
+    sh = bal.shear
+    T = model.slider.thickness_m
+    forces = {"air_bearing": float(ev.W[0] * pa * L * B), "air_shear_x": float(sh[0]),
+              "air_shear_y": float(sh[1]), "load": conditions.load_n}
+    torques = {"air_bearing_pitch": float(ev.W[1] * pa * L * L * B),
+               "air_bearing_roll": float(ev.W[2] * pa * L * B * B),
+               "air_shear_pitch": float(-T * sh[0]), "air_shear_roll": float(-T * sh[1]),
+               "static_pitch": conditions.pitch_static_torque_nm,
+               "static_roll": conditions.roll_static_torque_nm}
+    for k, val in bal.extra.items():
+        (torques if k.endswith(("_pitch", "_roll")) else forces)[k] = float(val)
+    forces["net_vertical"] = float(bal.G[0] * pa * L * B)
+    if nr.lu is not None:
+        S = total_sensitivity(model, nr, (0, 1, 2))
+        K = stiffness_from_schur(model, S)
+        eig, det, smin, stable = _stability(K)
+    else:
+        K = np.full((3, 3), np.nan)
+        eig, det, smin, stable = np.full(3, np.nan), math.nan, math.nan, False
+    fld = _pressure_field(model, p, v)
+    tx, ty = model.slider.transducer_m
+    h_t = (v[0] + v[1] * (L - tx) - v[2] * (ty - B / 2)
+           + float(model.slider.recess(np.array(tx), np.array(ty)))
+           - v[3] * (float(model.protrusion(np.array(tx), np.array(ty))) if model.protrusion else 0.0))
+    return Equilibrium(
+        h_te_nm=v[0] / NM, pitch_urad=v[1] / URAD, roll_urad=v[2] / URAD, protrusion_nm=protrusion_nm,
+        fh_transducer_nm=h_t / NM, min_spacing_nm=float(fld.spacing_m.min() / NM),
+        forces=forces, torques=torques, stiffness=K, eigenvalues=eig, det_k=det,
+        min_sym_eigenvalue=smin, stable=stable and nr.converged, converged=nr.converged,
+        iterations=nr.iterations, factorizations=nr.factorizations, message=nr.message,
+        pressure=fld, _model=model, _p=p, _v=v)
+
+
+def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
+                      protrusion_nm: float = 0.0, profile="B", start: Equilibrium | None = None,
+                      settings: SolverSettings | None = None, extra: Callable | None = None) -> Equilibrium:
+    """Equilibrium flying attitude under the suspension load (spec §5).
+
+    Newton on pressure and attitude together from ``start`` (a nearby
+    :class:`Equilibrium`, e.g. the previous point of a sweep: cheap) or from a cold
+    default start.  ``protrusion_nm`` is the peak TP of the ``profile`` shape.  The result
+    always comes back; check ``converged`` and ``message``.
+    """
+    _check_profile_tp(protrusion_nm)
+    conditions = conditions or slider.conditions
+    settings = settings or SolverSettings()
+    model = get_model(slider, conditions, grid, profile)
+    if start is not None and start._model is not None and start._model.shape == model.shape:
+        p0, v0 = start._p.copy(), start._v.copy()
+        v0[3] = protrusion_nm * NM
+    else:
+        p0 = np.ones(model.n)
+        v0 = np.concatenate([default_start(slider), [protrusion_nm * NM]])
+    nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra,
+                pressure_first=None if start is not None else 0.1)
+    if nr.converged:
+        h = model.node_spacing(nr.v)
+        if extra is None and h.min() <= model.node_h0.min() * 0 + 0.5e-9:
+            nr.converged = False
+            nr.message = (f"the air bearing cannot carry the load of {conditions.load_gf:.3g} gf: "
+                          f"the slider reaches the disk (minimum spacing {h.min() / NM:.3g} nm)")
+    elif extra is None:
+        h = model.node_spacing(nr.v)
+        if h.min() < 1e-9:
+            nr.message += (f"; the slider approached the disk (minimum spacing {h.min() / NM:.3g} nm): "
+                           f"the load of {conditions.load_gf:.3g} gf may be more than the air bearing can carry")
+    return build_equilibrium(model, conditions, nr, protrusion_nm, extra)
