@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .grid import GridSettings
-from .reynolds import H_REF, N_VARS, ReynoldsModel
+from .reynolds import AIR_FLOOR_M, H_REF, N_VARS, ReynoldsModel
 
 NM, URAD = 1e-9, 1e-6
 
@@ -163,7 +163,8 @@ class NewtonResult:
 
 
 def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
-           settings: SolverSettings, extra=None, pressure_first: float | None = None) -> NewtonResult:
+           settings: SolverSettings, extra=None, pressure_first: float | None = None,
+           crash_spacing: float | None = None) -> NewtonResult:
     """Damped Newton on R(P, v) = 0 and, for the ``free`` entries of v, the force balance.
 
     ``free`` = () solves the pressure at fixed v; (0, 1, 2) the equilibrium.  A Jacobian
@@ -172,7 +173,9 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
 
     With ``pressure_first`` (a cold start from ambient pressure, where the attitude
     sensitivities of the pressure vanish and the bordered system is singular), the first
-    steps solve the pressure alone until the step is below that value.
+    steps solve the pressure alone until the step is below that value.  With
+    ``crash_spacing`` (m), three iterates in a row whose minimum spacing is below it stop
+    the iteration: the slider is being driven into the disk.
     """
     scale = _var_scale(model)
     all_free = list(free)
@@ -184,6 +187,7 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
     last_ev = last_bal = None
     prev_norm = math.inf
     reuse = False
+    crashed = 0
     for it in range(1, settings.max_iter + 1):
         ev = model.evaluate(p, v, jacobian=not reuse)
         bal = force_balance(model, ev, p, v, conditions, extra) if free else None
@@ -221,6 +225,12 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
         alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
         p = p + alpha * dp
         v = v + alpha * dv
+        if crash_spacing is not None:
+            hmin = float((model.node_h0 + model.node_c @ v).min() * H_REF)
+            crashed = crashed + 1 if hmin < crash_spacing else 0
+            if crashed >= 3:
+                return NewtonResult(p, v, False, it, nfac, f"CRASH: minimum spacing {hmin / NM:.3g} nm",
+                                    lu, last_ev, last_bal)
         if len(free) < len(all_free):
             if step_norm < pressure_first:
                 free = all_free
@@ -330,7 +340,7 @@ class Equilibrium:
     iterations: int
     factorizations: int
     message: str
-    pressure: PressureField
+    pressure: PressureField = field(repr=False)
     # internal state for warm starts and continuation
     _model: ReynoldsModel = field(repr=False, default=None)
     _p: np.ndarray = field(repr=False, default=None)
@@ -439,17 +449,14 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     else:
         p0 = np.ones(model.n)
         v0 = np.concatenate([default_start(slider), [protrusion_nm * NM]])
+    # on air alone a slider driven to the air-bearing floor has crashed: say so
+    crash = AIR_FLOOR_M if extra is None else None
     nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra,
-                pressure_first=None if start is not None else 0.1)
-    if nr.converged:
-        h = model.node_spacing(nr.v)
-        if extra is None and h.min() <= model.node_h0.min() * 0 + 0.5e-9:
-            nr.converged = False
-            nr.message = (f"the air bearing cannot carry the load of {conditions.load_gf:.3g} gf: "
-                          f"the slider reaches the disk (minimum spacing {h.min() / NM:.3g} nm)")
-    elif extra is None:
-        h = model.node_spacing(nr.v)
-        if h.min() < 1e-9:
-            nr.message += (f"; the slider approached the disk (minimum spacing {h.min() / NM:.3g} nm): "
-                           f"the load of {conditions.load_gf:.3g} gf may be more than the air bearing can carry")
+                pressure_first=None if start is not None else 0.1, crash_spacing=crash)
+    hmin = float(model.node_spacing(nr.v).min())
+    if crash is not None and (nr.message.startswith("CRASH") or (nr.converged and hmin <= crash)):
+        nr.converged = False
+        nr.message = (f"the air bearing cannot carry the load of {conditions.load_gf:.3g} gf: the slider "
+                      f"is driven into the disk (minimum spacing {hmin / NM:.3g} nm); add interfacial "
+                      f"forces (interface=...) or lower the load")
     return build_equilibrium(model, conditions, nr, protrusion_nm, extra)

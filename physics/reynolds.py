@@ -55,7 +55,7 @@ def bernoulli(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     zp = np.minimum(z[pos], 700.0)
     ep = np.exp(-zp)
     b[pos] = zp * ep / (-np.expm1(-zp))
-    zn = np.maximum(z[neg], -700.0)
+    zn = z[neg]
     b[neg] = zn / np.expm1(zn)
     big = ~small
     zb, bb = z[big], b[big]

@@ -1,0 +1,112 @@
+"""Equilibrium attitude and stiffness of the femto slider.
+
+References: the force balance re-checked by an independent pressure solve at the
+equilibrium attitude, the stiffness against central finite differences of re-solved
+pressure fields (the quasi-static definition of spec §5), symmetry, and cost budgets."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import physics
+from physics.equilibrium import pivot_transform
+
+FEMTO = physics.load_slider()
+
+
+@pytest.fixture(scope="module")
+def eq0():
+    return physics.solve_equilibrium(FEMTO)
+
+
+def balance_from_pressure(slider, h_te_nm, pitch_urad, roll_urad, start=None, **kw):
+    """(F, T_pitch / L, T_roll / B) in N from a pressure solve, incl. the shear moment."""
+    r = physics.solve_pressure(slider, h_te_nm, pitch_urad, roll_urad, start=start, **kw)
+    assert r.converged
+    T = slider.thickness_m
+    return np.array([r.lift_n, (r.pitch_torque_nm - T * r.shear_n[0]) / slider.length_m,
+                     (r.roll_torque_nm - T * r.shear_n[1]) / slider.width_m]), r
+
+
+def test_cold_start_converges_within_budget(eq0):
+    assert eq0.converged, eq0.message
+    assert eq0.factorizations <= 12
+    assert 5 < eq0.fh_transducer_nm < 30 and 10 < eq0.pitch_urad < 300
+    assert eq0.stable and np.all(eq0.eigenvalues.real > 0) and eq0.det_k > 0
+
+
+def test_equilibrium_satisfies_force_balance(eq0):
+    f, _ = balance_from_pressure(FEMTO, eq0.h_te_nm, eq0.pitch_urad, eq0.roll_urad)
+    load = FEMTO.conditions.load_n
+    assert f[0] == pytest.approx(load, rel=1e-7)
+    assert abs(f[1]) < 1e-8 * load and abs(f[2]) < 1e-8 * load
+    assert eq0.forces["air_bearing"] == pytest.approx(load, rel=1e-8)
+
+
+def test_symmetric_slider_flies_without_roll(eq0):
+    assert abs(eq0.roll_urad) < 1e-6
+    eq = physics.solve_equilibrium(FEMTO, protrusion_nm=6.0, start=eq0)
+    assert abs(eq.roll_urad) < 1e-6
+
+
+def test_stiffness_matches_finite_differences_of_resolved_pressure(eq0):
+    """K = -d(F, T_pitch/L, T_roll/B)/d(z, L pitch, B roll), pressure re-equilibrated at
+    each perturbed attitude by a separate pressure solve (central differences)."""
+    M = pivot_transform(eq0._model)  # d(h_te, pitch, roll) / d(z, L pitch, B roll)
+    q0 = np.array([eq0.h_te_nm * 1e-9, eq0.pitch_urad * 1e-6, eq0.roll_urad * 1e-6])
+    _, r0 = balance_from_pressure(FEMTO, *eq0.attitude)
+    step = 0.02e-9  # m of spacing in each generalized coordinate
+    K_fd = np.zeros((3, 3))
+    for j in range(3):
+        fs = []
+        for sgn in (1, -1):
+            q = q0 + sgn * step * M[:, j]
+            fs.append(balance_from_pressure(FEMTO, q[0] * 1e9, q[1] * 1e6, q[2] * 1e6, start=r0)[0])
+        K_fd[:, j] = -(fs[0] - fs[1]) / (2 * step)
+    scale = np.abs(K_fd).max()
+    np.testing.assert_allclose(eq0.stiffness, K_fd, rtol=2e-3, atol=2e-4 * scale)
+
+
+def test_warm_start_is_cheap(eq0):
+    eq = physics.solve_equilibrium(FEMTO, protrusion_nm=0.5, start=eq0)
+    assert eq.converged and eq.factorizations <= 4
+    # the protrusion sits under the transducer: the flying height there drops
+    assert eq.fh_transducer_nm < eq0.fh_transducer_nm
+
+
+@pytest.mark.parametrize("load_gf,speed", [(1.0, 5.0), (3.0, 5.0), (1.0, 30.0), (3.0, 30.0), (2.0, 15.0)])
+def test_converges_from_cold_start_over_loads_and_speeds(load_gf, speed):
+    cond = dataclasses.replace(FEMTO.conditions.with_load_gf(load_gf), speed_m_s=speed)
+    eq = physics.solve_equilibrium(FEMTO, cond)
+    assert eq.converged, eq.message
+    assert eq.factorizations <= 12
+    assert eq.forces["air_bearing"] == pytest.approx(cond.load_n, rel=1e-8)
+
+
+def test_more_load_flies_lower():
+    fh = [physics.solve_equilibrium(FEMTO, FEMTO.conditions.with_load_gf(g)).fh_transducer_nm for g in (1.5, 2.5)]
+    assert fh[0] > fh[1]
+
+
+def test_static_pitch_torque_raises_pitch(eq0):
+    cond = dataclasses.replace(FEMTO.conditions, pitch_static_torque_nm=0.5e-6, roll_static_torque_nm=0.05e-6)
+    eq = physics.solve_equilibrium(FEMTO, cond)
+    assert eq.converged and eq.pitch_urad > eq0.pitch_urad
+    # a positive roll torque rolls the slider toward positive roll (y = B side down)
+    assert eq.roll_urad > 0
+
+
+def test_load_that_cannot_be_carried_is_reported():
+    eq = physics.solve_equilibrium(FEMTO, FEMTO.conditions.with_load_gf(60.0))
+    assert not eq.converged and not eq.stable
+    assert "cannot carry the load of 60 gf" in eq.message
+    assert eq.iterations < 30  # detected, not run to the iteration cap
+
+
+def test_slip_model_changes_flying_height(eq0):
+    cont = physics.solve_equilibrium(FEMTO, dataclasses.replace(FEMTO.conditions, slip="continuum"))
+    assert cont.converged
+    # without slip less gas leaks by Poiseuille flow, the film carries more load at the
+    # same spacing, so the slider flies higher
+    assert cont.fh_transducer_nm > eq0.fh_transducer_nm
