@@ -1,6 +1,15 @@
-"""Reference physics solver for TFC sliders at a lubricated rough disk."""
+"""Reference physics solver for TFC sliders at a lubricated rough disk.
 
+Data flow: slider geometry (``slider``) -> grid (``grid``) -> spacing -> air bearing
+(``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) ->
+equilibrium and stiffness (``equilibrium``) -> sweeps through folds (``continuation``) ->
+the published study (``study``).
+"""
+
+from . import slip
+from .continuation import Boundary, Branch, ContinuationSettings, sweep_protrusion
 from .equilibrium import (
+    Disturbance,
     Equilibrium,
     PressureField,
     PressureResult,
@@ -9,11 +18,12 @@ from .equilibrium import (
     solve_pressure,
 )
 from .grid import GridSettings, make_grid
+from .interface import InterfaceParams, interface_pressures, interface_table
 from .slider import GF, Conditions, Protrusion, Region, Slider, SliderFormatError, load_slider, recess_from_array
-from . import slip
 
 __all__ = [
-    "Conditions", "Equilibrium", "GF", "GridSettings", "PressureField", "PressureResult", "Protrusion",
-    "Region", "Slider", "SliderFormatError", "SolverSettings", "load_slider", "make_grid",
-    "recess_from_array", "slip", "solve_equilibrium", "solve_pressure",
+    "Boundary", "Branch", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
+    "GridSettings", "InterfaceParams", "PressureField", "PressureResult", "Protrusion", "Region", "Slider",
+    "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
+    "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure", "sweep_protrusion",
 ]

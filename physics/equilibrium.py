@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
-
 import numpy as np
 import scipy.sparse.linalg as spla
 
@@ -164,7 +162,7 @@ class NewtonResult:
 
 def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
            settings: SolverSettings, extra=None, pressure_first: float | None = None,
-           crash_spacing: float | None = None) -> NewtonResult:
+           crash_spacing: float | None = None, constraint=None) -> NewtonResult:
     """Damped Newton on R(P, v) = 0 and, for the ``free`` entries of v, the force balance.
 
     ``free`` = () solves the pressure at fixed v; (0, 1, 2) the equilibrium.  A Jacobian
@@ -175,7 +173,9 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
     sensitivities of the pressure vanish and the bordered system is singular), the first
     steps solve the pressure alone until the step is below that value.  With
     ``crash_spacing`` (m), three iterates in a row whose minimum spacing is below it stop
-    the iteration: the slider is being driven into the disk.
+    the iteration: the slider is being driven into the disk.  ``constraint`` = (t, u0)
+    adds the pseudo-arclength equation t . (u - u0) = 0 in the scaled free variables u
+    (one more free variable than balance equations: continuation).
     """
     scale = _var_scale(model)
     all_free = list(free)
@@ -208,8 +208,13 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
             Z = lu.solve(rhs)
             dp0, Zq = Z[:, 0], Z[:, 1:]
             S = last_bal.G_v[:, free] * scale[free] + last_bal.G_P @ Zq
+            rhs_q = -bal.G - last_bal.G_P @ dp0
+            if constraint is not None:
+                t, u0 = constraint
+                S = np.vstack([S, t])
+                rhs_q = np.append(rhs_q, -t @ (v[free] / scale[free] - u0))
             try:
-                dq = np.linalg.solve(S, -bal.G - last_bal.G_P @ dp0)
+                dq = np.linalg.solve(S, rhs_q)
             except np.linalg.LinAlgError:
                 return NewtonResult(p, v, False, it, nfac, "singular attitude Schur complement")
             dp = dp0 + Zq @ dq
@@ -340,11 +345,42 @@ class Equilibrium:
     iterations: int
     factorizations: int
     message: str
-    pressure: PressureField = field(repr=False)
     # internal state for warm starts and continuation
     _model: ReynoldsModel = field(repr=False, default=None)
     _p: np.ndarray = field(repr=False, default=None)
     _v: np.ndarray = field(repr=False, default=None)
+    _conditions: object = field(repr=False, default=None)
+    _extra: object = field(repr=False, default=None)
+
+    def disturbance(self, fraction: float = 0.02, n: int = 21) -> "Disturbance":
+        """Net vertical force (N) versus a spacing disturbance at fixed pitch and roll
+        (the study's Fig. 7): the slider is moved toward / away from the disk by
+        ``fraction`` x h_te at most (n values from -fraction to +fraction), the air
+        pressure re-solved at each position, interfacial forces included.  The net force is
+        air + contact - adhesion - load, zero at the equilibrium; a restoring (stable)
+        vertical stiffness makes it fall as the spacing grows."""
+        if not (0 < fraction < 1) or n < 3:
+            raise ValueError(f"need 0 < fraction < 1 and n >= 3, got fraction={fraction!r}, n={n!r}")
+        model, cond = self._model, self._conditions
+        eps = np.linspace(-fraction, fraction, n)
+        force = np.full(n, np.nan)
+        ok = np.zeros(n, bool)
+        scale = model.pa * model.L * model.B
+        for k, e in enumerate(eps):
+            v = self._v.copy()
+            v[0] *= 1 + e
+            nr = newton(model, self._p, v, (), cond, SolverSettings())
+            if nr.converged:
+                ev = model.evaluate(nr.p_int, nr.v, jacobian=False)
+                force[k] = force_balance(model, ev, nr.p_int, nr.v, cond, self._extra).G[0] * scale
+                ok[k] = True
+        return Disturbance(fraction=eps, delta_nm=eps * self.h_te_nm, net_force_n=force, converged=ok)
+
+    @property
+    def pressure(self) -> PressureField:
+        """Pressure and spacing on the solver grid (computed on demand: branches hold
+        hundreds of equilibria)."""
+        return _pressure_field(self._model, self._p, self._v)
 
     @property
     def attitude(self) -> tuple[float, float, float]:
@@ -354,6 +390,22 @@ class Equilibrium:
         from .report import format_equilibrium
 
         return format_equilibrium(self)
+
+
+@dataclass
+class Disturbance:
+    """Net vertical force (N) at spacing disturbances ``delta_nm`` (= ``fraction`` h_te)."""
+
+    fraction: np.ndarray
+    delta_nm: np.ndarray
+    net_force_n: np.ndarray
+    converged: np.ndarray
+
+    @property
+    def slope_n_per_m(self) -> float:
+        """Least-squares slope dF/dz (N/m); negative means restoring."""
+        ok = self.converged
+        return float(np.polyfit(self.delta_nm[ok] * 1e-9, self.net_force_n[ok], 1)[0])
 
 
 def pivot_transform(model: ReynoldsModel) -> np.ndarray:
@@ -415,34 +467,53 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
     else:
         K = np.full((3, 3), np.nan)
         eig, det, smin, stable = np.full(3, np.nan), math.nan, math.nan, False
-    fld = _pressure_field(model, p, v)
+    dmin = float(model.node_spacing(v).min())
+    if extra is not None:
+        dmin = min(dmin, extra.min_spacing(v))
     tx, ty = model.slider.transducer_m
     h_t = (v[0] + v[1] * (L - tx) - v[2] * (ty - B / 2)
            + float(model.slider.recess(np.array(tx), np.array(ty)))
            - v[3] * (float(model.protrusion(np.array(tx), np.array(ty))) if model.protrusion else 0.0))
     return Equilibrium(
         h_te_nm=v[0] / NM, pitch_urad=v[1] / URAD, roll_urad=v[2] / URAD, protrusion_nm=protrusion_nm,
-        fh_transducer_nm=h_t / NM, min_spacing_nm=float(fld.spacing_m.min() / NM),
+        fh_transducer_nm=h_t / NM, min_spacing_nm=dmin / NM,
         forces=forces, torques=torques, stiffness=K, eigenvalues=eig, det_k=det,
         min_sym_eigenvalue=smin, stable=stable and nr.converged, converged=nr.converged,
         iterations=nr.iterations, factorizations=nr.factorizations, message=nr.message,
-        pressure=fld, _model=model, _p=p, _v=v)
+        _model=model, _p=p, _v=v, _conditions=conditions, _extra=extra)
+
+
+def get_interface(model: ReynoldsModel, params):
+    """Cached :class:`InterfaceForces` for a model and interface parameters (or None)."""
+    if params is None:
+        return None
+    from .quadrature import InterfaceForces
+
+    cache = model.__dict__.setdefault("_interface_cache", {})
+    if params not in cache:
+        cache[params] = InterfaceForces(model, params)
+    return cache[params]
 
 
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
-                      protrusion_nm: float = 0.0, profile="B", start: Equilibrium | None = None,
-                      settings: SolverSettings | None = None, extra: Callable | None = None) -> Equilibrium:
+                      protrusion_nm: float = 0.0, profile="B", interface=None,
+                      start: Equilibrium | None = None,
+                      settings: SolverSettings | None = None) -> Equilibrium:
     """Equilibrium flying attitude under the suspension load (spec §5).
 
     Newton on pressure and attitude together from ``start`` (a nearby
     :class:`Equilibrium`, e.g. the previous point of a sweep: cheap) or from a cold
-    default start.  ``protrusion_nm`` is the peak TP of the ``profile`` shape.  The result
-    always comes back; check ``converged`` and ``message``.
+    default start.  ``protrusion_nm`` is the peak TP* of the ``profile`` shape (``"B"``,
+    ``"I"``, ``"J"``, a width scale factor, or a unit-peak function (x_m, y_m) -> array).
+    ``interface`` (:class:`physics.InterfaceParams`) adds adhesion, contact and friction;
+    without it the slider flies on air alone.  The result always comes back; check
+    ``converged`` and ``message``.
     """
     _check_profile_tp(protrusion_nm)
     conditions = conditions or slider.conditions
     settings = settings or SolverSettings()
     model = get_model(slider, conditions, grid, profile)
+    extra = get_interface(model, interface)
     if start is not None and start._model is not None and start._model.shape == model.shape:
         p0, v0 = start._p.copy(), start._v.copy()
         v0[3] = protrusion_nm * NM

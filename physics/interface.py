@@ -47,26 +47,27 @@ f₃ is a double integral, so each parameter set is tabulated once
   are the exact derivatives of the returned values) and exponentiates, so decaying tails
   keep their relative accuracy and underflow to exactly 0.
 * Table range: d from −max(3 nm, 4σ) to max(100 nm, t + 40σ), step min(0.01 nm, σ/16,
-  ε/30) (for Table 1: −3 nm … 100 nm, 0.01 nm, 10 301 nodes).
-* Accuracy: for d in the table range the parts agree with direct adaptive quadrature of the
-  integrals above (:func:`interface_pressures_quadrature`) to about 1e-7 relative (tests
-  require 1e-3) wherever a part exceeds 1e-12 × η 2πRΔγ (≈ 6e-5 Pa for Table 1; smaller
-  values are still tabulated in log form, but are physically irrelevant and are not
-  checked against quadrature).
+  ε/30) (for Table 1: −3 nm … 100 nm, 0.01 nm, 10 301 nodes); building takes ~0.13 s.
+* Accuracy: in the table range every part agrees with direct adaptive quadrature of the
+  integrals above (:func:`interface_pressures_quadrature`) to ~1e-10 relative (measured
+  for t = 0 … 2 nm; the tests require 1e-3) wherever it exceeds the floor
+  1e-12 × η 2πRΔγ (≈ 6e-5 Pa for Table 1).  Below the floor the log-form table keeps its
+  relative accuracy, but quadrature is not checked there; pressures below e⁻⁷⁰⁰ Pa
+  (~1e-304 Pa) are returned as exactly 0.
 * Beyond the top of the table the lubricant, solid and contact parts are exactly 0
   (their Gaussian weight is below e⁻⁸⁰⁰) and the non-contact part follows the single-sphere
   LJ law across the lubricant gap, η f₁(d − t), with its σ² and σ⁴ Gaussian-moment
-  corrections (joins the table to ~1e-10 relative).  Below the bottom the non-contact and
-  lubricant parts are extrapolated linearly in log(pressure) (they decay), the solid and
-  contact parts linearly in pressure (they keep growing); both are C¹ at the edge, and d is
-  clipped at −1 mm so that the result stays finite for any finite or infinite d.  A NaN
-  spacing gives NaN.
+  corrections (it meets the table to ~1e-11 relative in value and slope).  Below the
+  bottom the non-contact and lubricant parts are extrapolated linearly in log(pressure)
+  (they decay), the solid and contact parts linearly in pressure (they keep growing); both
+  are C¹ at the edge.  d is clipped at −1 mm, so the result is finite for any d, ±∞
+  included; a NaN spacing gives NaN.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache, lru_cache
 
 import numpy as np
@@ -106,6 +107,8 @@ _N_SOLID_SPLINE = 401
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 # Parts smaller than e^-_LOG_FLOOR Pa are returned as exactly 0.
 _LOG_FLOOR = 700.0
+# evaluate() works through its input in chunks that keep the temporaries in cache.
+_CHUNK = 1 << 15
 
 
 def _positive(name: str, value: float) -> None:
@@ -439,24 +442,28 @@ class InterfaceTable:
     ----------
     params : the parameters tabulated.
     d_min_m, d_max_m, step_m : the uniform spacing grid (m).
-    log_values : (4, N) log(part / scale) at the nodes, rows in :data:`PART_NAMES` order.
+    log_values : (4, N) log(part / scale) at the nodes, rows in :data:`PART_NAMES` order
+        (0 for a part whose scale is 0).
     log_slopes : (4, N) d log(part / scale)/dd at the nodes (1/m).
     scales : (4,) the scales (Pa): η 2πRΔγ for the adhesion parts (0 for the lubricant part
         when t = 0), :attr:`InterfaceParams.contact_scale_pa` for contact.
+
+    All arrays are read-only, since tables are shared through the cache.
     """
 
     params: InterfaceParams
     d_min_m: float
     d_max_m: float
     step_m: float
-    log_values: np.ndarray
-    log_slopes: np.ndarray
+    log_values: np.ndarray = field(repr=False)
+    log_slopes: np.ndarray = field(repr=False)
     scales: np.ndarray
-    _coef: np.ndarray
+    # Cubic Hermite coefficients of log(part / Pa), shape (part, power, interval).
+    _coef: np.ndarray = field(repr=False)
 
     @classmethod
     def build(cls, params: InterfaceParams = InterfaceParams()) -> InterfaceTable:
-        """Tabulate all four parts for ``params`` (uncached; typically ~0.1 s)."""
+        """Tabulate all four parts for ``params`` (uncached; ~0.13 s for Table 1)."""
         sigma = params.sigma_m
         eps = params.epsilon_m
         t = params.lube_thickness_m
@@ -510,9 +517,10 @@ class InterfaceTable:
     def evaluate(self, d_m, derivative: bool = False):
         """Interfacial pressures (Pa, all ≥ 0) at spacings ``d_m`` (m, any shape).
 
-        Returns a dict keyed by :data:`PART_NAMES` of arrays shaped like ``d_m``; with
-        ``derivative=True`` returns ``(values, derivatives)``, the derivatives being the
-        exact d-derivatives (Pa/m) of the returned values."""
+        Returns a dict keyed by :data:`PART_NAMES` of arrays shaped like ``d_m`` (0-d for a
+        scalar); with ``derivative=True`` returns ``(values, derivatives)``, the
+        derivatives being the exact d-derivatives (Pa/m) of the returned values (the
+        interpolant is C¹, so they suit an analytic Newton Jacobian)."""
         d = np.asarray(d_m, dtype=float)
         shape = d.shape
         flat = np.maximum(d.ravel(), _D_CLIP_M)
@@ -523,9 +531,8 @@ class InterfaceTable:
         n = flat.size
         values = np.empty((4, n))
         slopes = np.empty((4, n)) if derivative else None
-        chunk = 1 << 15  # keeps the gathered rows and temporaries in cache
-        for start in range(0, n, chunk):
-            stop = min(start + chunk, n)
+        for start in range(0, n, _CHUNK):
+            stop = min(start + _CHUNK, n)
             self._evaluate_chunk(flat[start:stop], values[:, start:stop],
                                  None if slopes is None else slopes[:, start:stop])
         if has_nan:

@@ -65,3 +65,111 @@ def incompressible_plane_load(mu, U, L, h_out, ratio):
     Hamrock, Fundamentals of Fluid Film Lubrication, eq. 8.35)."""
     a = ratio
     return 6 * mu * U * L**2 / (h_out**2 * (a - 1) ** 2) * (np.log(a) - 2 * (a - 1) / (a + 1))
+
+
+# ---------------------------------------------------------------------------------------
+# small algebraic equilibrium problems for the continuation engine
+
+
+class AlgebraicProblem:
+    """Equilibria G(x, p) = 0 of a few degrees of freedom x under a parameter p, with
+    stiffness K = -dG/dx, in the problem interface of ``physics.continuation``.  States
+    are arrays u = (x, p)."""
+
+    def __init__(self, G, G_u, spacing=lambda u: u[0] - u[-1]):
+        self.G, self.G_u, self._spacing = G, G_u, spacing
+
+    def u(self, st):
+        return st
+
+    def param(self, st):
+        return float(st[-1])
+
+    def spacing(self, st):
+        return float(self._spacing(st))
+
+    def public(self, st):
+        return st
+
+    def describe(self, st):
+        return f"p = {st[-1]:.4f}"
+
+    def release(self, st):
+        pass
+
+    def stability(self, st):
+        K = -self.G_u(st)[:, :-1]
+        eig = np.linalg.eigvals(np.atleast_2d(K))
+        return bool(np.all(eig.real > 0)), float(np.linalg.det(np.atleast_2d(K))), float(eig.real.min())
+
+    def tangent(self, st, previous):
+        _, _, vt = np.linalg.svd(np.atleast_2d(self.G_u(st)))
+        t = vt[-1]
+        if previous is not None and t @ previous < 0:
+            t = -t
+        return t / np.linalg.norm(t)
+
+    def correct(self, st, t, u_pred, ds):
+        u = np.array(u_pred, float)
+        for it in range(1, 30):
+            F = np.append(self.G(u), t @ (u - u_pred))
+            J = np.vstack([self.G_u(u), t])
+            du = np.linalg.solve(J, -F)
+            u = u + du
+            if np.max(np.abs(du)) < 1e-13:
+                return u, it
+        return None, 30
+
+    def at_param(self, st, value):
+        u = np.array(st, float)
+        u[-1] = value
+        for _ in range(30):
+            du = np.linalg.solve(np.atleast_2d(self.G_u(u)[:, :-1]), -self.G(u))
+            u[:-1] += du
+            if np.max(np.abs(du)) < 1e-13:
+                return u
+        return None
+
+
+def spring_adhesion_problem(k=1.0, h0=10.0, A=2.0, C=0.01):
+    """One DOF: slider height z on a linear air-bearing spring, adhesion A/d^2 and a
+    contact repulsion C/d^9 at spacing d = z - p (p plays TP).  Along the branch
+    p(d) = h0 - d - (A/d^2 - C/d^9)/k in closed form, so the folds are the roots of
+    p'(d) = -1 + (2A/d^3 - 9C/d^10)/k = 0 and K = k p'(d) ... = -k p'(d)."""
+    def G(u):
+        d = u[0] - u[1]
+        return np.array([k * (h0 - u[0]) - A / d**2 + C / d**9])
+
+    def G_u(u):
+        d = u[0] - u[1]
+        gd = 2 * A / d**3 - 9 * C / d**10
+        return np.array([[-k + gd, -gd]])
+
+    def p_of_d(d):
+        return h0 - d - (A / d**2 - C / d**9) / k
+
+    def dp_dd(d):
+        return -1 + (2 * A / d**3 - 9 * C / d**10) / k
+
+    return AlgebraicProblem(G, G_u), p_of_d, dp_dd
+
+
+def roll_mode_problem(k=1.0, h0=10.0, A=2.0, C=0.01, kappa0=1.0, beta=27.0):
+    """Two DOF (z, roll r): the spring-adhesion model plus a roll mode whose stiffness
+    kappa0 - beta/d^3 changes sign at d_r = (beta/kappa0)^(1/3) on the symmetric branch
+    r = 0 (a symmetry-breaking pitchfork, G_r = -(kappa0 - beta/d^3) r - r^3): stability
+    changes there without a fold in p."""
+    def G(u):
+        z, r, p = u
+        d = z - p
+        return np.array([k * (h0 - z) - A / d**2 + C / d**9, -(kappa0 - beta / d**3) * r - r**3])
+
+    def G_u(u):
+        z, r, p = u
+        d = z - p
+        gd = 2 * A / d**3 - 9 * C / d**10
+        kr = -3 * beta / d**4 * r  # d(beta/d^3 r)/dd
+        return np.array([[-k + gd, 0.0, -gd],
+                         [kr, -(kappa0 - beta / d**3) - 3 * r**2, -kr]])
+
+    return AlgebraicProblem(G, G_u, spacing=lambda u: u[0] - u[2])

@@ -1,0 +1,368 @@
+"""Pseudo-arclength continuation of equilibria in the protrusion TP, through folds.
+
+Near lubricant contact the equilibria of a TFC slider are multi-valued in TP: the branch
+folds back (a turning point, where det K changes sign and the slider jumps).  Natural
+continuation in TP stops or jumps there; pseudo-arclength continuation follows the branch
+in the scaled coordinates u = (h_te, L pitch, B roll, TP) / 10 nm, using
+
+* the tangent t: the null vector of the reduced Jacobian dG/du (3 x 4), obtained from the
+  same bordered factorization the Newton corrector uses (pressure eliminated),
+* a predictor u + ds t (and the matching pressure change),
+* a corrector: Newton on [R = 0, G = 0, t . (u - u_pred) = 0],
+
+with step-size control on the corrector's iteration count and the tangent's turn.  Every
+change of stability between two points is then located by bisection/regula falsi along
+the predictor line on det K (folds) or on the smallest real part of K's eigenvalues (an
+eigenvalue crossing without a fold).
+
+The engine (:func:`continue_branch`) is generic over a small problem interface, so the
+same code is tested on a one-degree-of-freedom model whose folds are known in closed form
+and used on the slider (:func:`sweep_protrusion`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .equilibrium import (
+    NM,
+    Equilibrium,
+    SolverSettings,
+    _var_scale,
+    build_equilibrium,
+    get_interface,
+    get_model,
+    newton,
+    solve_equilibrium,
+    total_sensitivity,
+)
+
+
+@dataclass
+class Boundary:
+    """A change of stability along a branch, located to ``tol`` in the parameter.
+
+    ``index``: it lies between ``points[index - 1]`` and ``points[index]``.  ``kind`` is
+    ``"fold"`` (a turning point in TP, where det K changes sign and the slider jumps) or
+    ``"eigenvalue crossing"`` (stability changes while the branch goes on in the same TP
+    direction, e.g. a roll mode losing stiffness)."""
+
+    tp_nm: float
+    min_spacing_nm: float
+    kind: str
+    index: int
+    stable_before: bool
+    stable_after: bool
+    point: Any = field(default=None, repr=False)
+
+
+@dataclass
+class Branch:
+    """Equilibria in branch order (unstable ones included) and their stability changes.
+
+    ``converged``: every point converged and the branch ended cleanly, either at the end of
+    the range (``reached_end``) or by turning back out of it through its start (after a
+    fold); ``message`` says which, or where and why the continuation failed."""
+
+    points: list
+    boundaries: list[Boundary]
+    converged: bool
+    message: str
+    steps_rejected: int = 0
+    newton_iterations: int = 0
+
+    def _arr(self, name):
+        return np.array([getattr(p, name) for p in self.points])
+
+    @property
+    def reached_end(self) -> bool:
+        return self.converged and self.message.startswith("reached")
+
+    @property
+    def tp_nm(self):
+        return self._arr("protrusion_nm")
+
+    @property
+    def min_spacing_nm(self):
+        return self._arr("min_spacing_nm")
+
+    @property
+    def fh_transducer_nm(self):
+        return self._arr("fh_transducer_nm")
+
+    @property
+    def stable(self):
+        return self._arr("stable").astype(bool)
+
+    @property
+    def det_k(self):
+        return self._arr("det_k")
+
+    def __len__(self):
+        return len(self.points)
+
+
+# ---------------------------------------------------------------------------------------
+# generic engine
+
+
+@dataclass(frozen=True)
+class ContinuationSettings:
+    """Step control in scaled units (1 = 10 nm of spacing or TP for the slider)."""
+
+    ds: float = 0.05
+    ds_min: float = 1e-4
+    ds_max: float = 0.25
+    max_points: int = 2000
+    target_iterations: int = 4
+    max_turn_deg: float = 20.0
+    boundary_tol: float = 0.01  # parameter units of the problem (nm of TP for the slider)
+    max_corrector_iterations: int = 12
+
+
+def continue_branch(problem, state0, stop: float, settings: ContinuationSettings,
+                    progress: Callable | None = None):
+    """Follow a branch of ``problem`` from ``state0`` until its parameter passes ``stop``.
+
+    ``problem`` provides: ``u(state)`` (scaled coordinates, last = parameter),
+    ``param(state)`` (user units), ``tangent(state, previous)`` (unit 4-vector),
+    ``correct(state, t, u_pred, ds)`` -> (state | None, iterations), ``stability(state)``
+    -> (stable, det, min_real_eig), and ``at_param(state, value)`` -> state | None (a
+    fixed-parameter solve near ``state``).  Returns (states, boundaries, ok, message,
+    rejected, iterations).
+    """
+    s = settings
+    p0 = problem.param(state0)
+    direction = 1.0 if stop >= p0 else -1.0
+    states = [state0]
+    boundaries: list[Boundary] = []
+    t = problem.tangent(state0, None)
+    if t[-1] * direction < 0:
+        t = -t
+    ds = s.ds
+    rejected = iterations = 0
+    span = abs(stop - p0)
+    while True:
+        if len(states) >= s.max_points:
+            return states, boundaries, False, f"stopped at the cap of {s.max_points} points", rejected, iterations
+        cur = states[-1]
+        u_pred = problem.u(cur) + ds * t
+        new, its = problem.correct(cur, t, u_pred, ds)
+        iterations += its
+        t_new = None
+        if new is not None:
+            t_new = problem.tangent(new, t)
+            turn = math.degrees(math.acos(min(1.0, max(-1.0, float(t @ t_new)))))
+            if turn > s.max_turn_deg:
+                new = None
+        if new is None:
+            rejected += 1
+            ds *= 0.5
+            if ds < s.ds_min:
+                return (states, boundaries, False,
+                        f"continuation cannot proceed past {problem.describe(cur)}: the corrector fails "
+                        f"even at the minimum step {s.ds_min:g}", rejected, iterations)
+            continue
+        st_a = problem.stability(cur)[0]
+        st_b = problem.stability(new)[0]
+        if st_a != st_b:
+            # a fold is a turning point in the parameter; a stability change without one is
+            # an eigenvalue crossing (e.g. a symmetry-breaking roll mode: det K changes
+            # sign, but the branch goes on through it)
+            kind = "fold" if np.sign(t[-1]) != np.sign(t_new[-1]) else "eigenvalue crossing"
+            boundaries.append(_locate(problem, cur, t, ds, kind, len(states), st_a, st_b, s))
+        states.append(new)
+        problem.release(cur)
+        t = t_new
+        if progress is not None:
+            progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
+        pn = problem.param(new)
+        if (pn - stop) * direction >= 0:
+            # land exactly on the end value
+            last = problem.at_param(states[-2], stop)
+            if last is not None and problem.stability(last)[0] == problem.stability(states[-2])[0]:
+                states[-1] = last
+            return states, boundaries, True, "reached the end of the range", rejected, iterations
+        if (pn - p0) * direction < -1e-9 * max(span, 1.0):
+            return (states, boundaries, True,
+                    f"the branch turned back and left the range at {problem.describe(new)}", rejected, iterations)
+        ds = float(np.clip(ds * (1.5 if its <= s.target_iterations - 1 else 1.0 if its <= s.target_iterations
+                                 else 0.6), s.ds_min, s.ds_max))
+
+
+def _locate(problem, base, t, ds, kind, index, st_a, st_b, s: ContinuationSettings) -> Boundary:
+    """Regula falsi (Illinois) along the predictor line from ``base`` on the smallest real
+    part of K's eigenvalues, which changes sign exactly where stability does."""
+    def test(state):
+        return problem.stability(state)[2]
+
+    def at(sigma):
+        st, _ = problem.correct(base, t, problem.u(base) + sigma * t, sigma)
+        return st
+
+    lo, hi = 0.0, ds
+    f_lo = test(base)
+    s_hi = at(hi)
+    f_hi = test(s_hi)
+    best = s_hi
+    p_lo, p_hi = problem.param(base), problem.param(s_hi)
+    side = 0
+    for _ in range(60):
+        if abs(p_hi - p_lo) < s.boundary_tol / 4 and hi - lo < 1e-3 * ds + 1e-9:
+            break
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+        if not (lo < mid < hi) or abs(p_hi - p_lo) > 4 * s.boundary_tol and side:
+            mid = 0.5 * (lo + hi)  # fall back to bisection when the secant stalls
+        st = at(mid)
+        if st is None:
+            mid = 0.5 * (lo + hi)
+            st = at(mid)
+            if st is None:
+                break
+        f = test(st)
+        if np.sign(f) == np.sign(f_lo):
+            lo, f_lo, p_lo = mid, f, problem.param(st)
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi, p_hi, best = mid, f, problem.param(st), st
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+    return Boundary(tp_nm=float(problem.param(best)), min_spacing_nm=float(problem.spacing(best)), kind=kind,
+                    index=index, stable_before=st_a, stable_after=st_b, point=problem.public(best))
+
+
+# ---------------------------------------------------------------------------------------
+# the slider
+
+
+class _SliderProblem:
+    """Continuation of slider equilibria in TP (pressure eliminated by the bordered solve)."""
+
+    FREE = (0, 1, 2, 3)
+
+    def __init__(self, model, conditions, extra, settings: SolverSettings, max_iter: int):
+        self.model, self.conditions, self.extra = model, conditions, extra
+        self.scale = _var_scale(model)
+        self.settings = SolverSettings(tol=settings.tol, max_iter=max_iter,
+                                       reuse_factorization=settings.reuse_factorization)
+
+    # states are (NewtonResult, Equilibrium)
+    def u(self, st):
+        return st[0].v / self.scale
+
+    def param(self, st):
+        return st[0].v[3] / NM
+
+    def spacing(self, st):
+        return st[1].min_spacing_nm
+
+    def public(self, st):
+        return st[1]
+
+    def release(self, st):
+        """Drop the factorization of a point the continuation has left (memory)."""
+        st[0].lu = st[0].ev = st[0].bal = None
+
+    def describe(self, st):
+        return f"TP = {self.param(st):.4f} nm (d* = {st[1].min_spacing_nm:.4f} nm)"
+
+    def stability(self, st):
+        eq = st[1]
+        return bool(eq.stable), float(eq.det_k), float(eq.eigenvalues.real.min())
+
+    def tangent(self, st, previous):
+        J = total_sensitivity(self.model, st[0], self.FREE) * self.scale  # (3, 4), scaled
+        _, _, vt = np.linalg.svd(J)
+        t = vt[-1]
+        if previous is not None and t @ previous < 0:
+            t = -t
+        return t / np.linalg.norm(t)
+
+    def _dp_du(self, st):
+        nr = st[0]
+        return nr.lu.solve(-nr.ev.R_v[:, list(self.FREE)] * self.scale)
+
+    def correct(self, st, t, u_pred, ds):
+        nr = st[0]
+        dp = self._dp_du(st) @ (u_pred - self.u(st))
+        v0 = u_pred * self.scale
+        res = newton(self.model, nr.p_int + dp, v0, self.FREE, self.conditions, self.settings, self.extra,
+                     constraint=(t, u_pred))
+        if not res.converged:
+            return None, res.iterations
+        return self._wrap(res), res.iterations
+
+    def _wrap(self, res):
+        return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.extra)
+
+    def at_param(self, st, tp_nm):
+        nr = st[0]
+        v0 = nr.v.copy()
+        v0[3] = tp_nm * NM
+        res = newton(self.model, nr.p_int, v0, (0, 1, 2), self.conditions, self.settings, self.extra)
+        return self._wrap(res) if res.converged else None
+
+
+def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", conditions=None, grid=None,
+                     start: Equilibrium | None = None, settings: ContinuationSettings | None = None,
+                     solver: SolverSettings | None = None, progress: bool | Callable = False) -> Branch:
+    """Follow the equilibrium branch from TP = ``tp_nm[0]`` to ``tp_nm[1]`` (nm) through
+    folds, by pseudo-arclength continuation.
+
+    Returns a :class:`Branch` with every equilibrium in branch order (unstable ones
+    included) and ``boundaries``: each change of stability, located to
+    ``settings.boundary_tol`` (0.01 nm) in TP, with its kind (fold or eigenvalue
+    crossing).  ``progress=True`` shows a progress bar (tqdm), or pass a callable taking
+    the fraction done.  A sweep that cannot continue says where and why (``converged`` is
+    False, ``message``), keeping the points it found.
+    """
+    settings = settings or ContinuationSettings()
+    solver = solver or SolverSettings()
+    conditions = conditions or slider.conditions
+    t0, t1 = (float(v) for v in tp_nm)
+    if not (math.isfinite(t0) and math.isfinite(t1)) or t0 == t1:
+        raise ValueError(f"tp_nm must be two different finite values, got {tp_nm!r}")
+    eq0 = solve_equilibrium(slider, conditions, grid, protrusion_nm=t0, profile=profile, interface=interface,
+                            start=start, settings=solver)
+    if not eq0.converged:
+        return Branch([eq0], [], False, f"no equilibrium at the start TP = {t0} nm: {eq0.message}")
+    model = get_model(slider, conditions, grid, profile)
+    extra = get_interface(model, interface)
+    problem = _SliderProblem(model, conditions, extra, solver, settings.max_corrector_iterations)
+    # re-solve the start on the continuation's own footing (keeps its factorization)
+    first = problem.at_param(((_Start(eq0._p, eq0._v)), eq0), t0)
+    if first is None:
+        return Branch([eq0], [], False, f"could not restart the equilibrium at TP = {t0} nm")
+
+    bar = None
+    cb = progress if callable(progress) else None
+    if progress is True:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=1000, desc=f"TP sweep {t0:g}->{t1:g} nm", unit="‰", leave=False)
+
+        def cb(frac, _bar=bar):
+            _bar.n = int(1000 * frac)
+            _bar.refresh()
+
+    try:
+        states, bounds, ok, msg, rej, its = continue_branch(problem, first, t1, settings, cb)
+    finally:
+        if bar is not None:
+            bar.close()
+    return Branch([st[1] for st in states], bounds, ok, msg, rej, its)
+
+
+@dataclass
+class _Start:
+    """A minimal stand-in for a NewtonResult (just the state) to seed ``at_param``."""
+
+    p_int: np.ndarray
+    v: np.ndarray

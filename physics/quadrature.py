@@ -1,0 +1,123 @@
+"""Surface quadrature of the interfacial (adhesion, contact, friction) forces.
+
+Interfacial pressures depend on the local spacing alone but vary on the scale of the
+roughness (sigma ~ 0.65 nm), which under a protrusion tip is a few micrometres of slider
+surface.  The quadrature uses the air-bearing grid's cells (midpoint rule; cells never
+straddle a recess step) and subdivides every ABS-level cell under the protrusion into
+sub-cells of 0.5 x 1 um, so the contact patch is resolved whatever the air-bearing grid
+(checked against 4x finer sub-cells in the tests: forces within 0.1 %).  Forces depend on the attitude v = (h_te, pitch, roll, TP) only, not on
+the air pressure, so they add to the force balance and its v-Jacobian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .interface import InterfaceParams, interface_table
+from .reynolds import H_REF
+
+PARTS = ("adhesion_noncontact", "adhesion_lube", "adhesion_solid", "contact")
+
+
+@dataclass
+class SurfaceQuadrature:
+    """Points (x_m, y_m), weights (m^2) and spacing coefficients h = h0 + c @ v (m)."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    weight_m2: np.ndarray
+    h0: np.ndarray
+    c: np.ndarray
+
+    @classmethod
+    def build(cls, model, fine_m: tuple[float, float] = (0.5e-6, 1.0e-6),
+              max_recess_m: float = 20e-9) -> "SurfaceQuadrature":
+        """Quadrature for a :class:`ReynoldsModel`.  Cells that can come near the disk -
+        at the ABS level (recess <= ``max_recess_m``) and under the protrusion (shape > 0)
+        - are split into sub-cells of at most ``fine_m`` = (dx, dy); all other cells use
+        the midpoint rule.  (Spacing falls fastest along x, under pitch and protrusion.)"""
+        x, y = model.x, model.y
+        dx, dy = np.diff(x), np.diff(y)
+        xc, yc = 0.5 * (x[1:] + x[:-1]), 0.5 * (y[1:] + y[:-1])
+        XC, YC = np.meshgrid(xc, yc, indexing="ij")
+        DX, DY = np.meshgrid(dx, dy, indexing="ij")
+        rec = model.cell_recess
+        fine = np.zeros(XC.shape, bool)
+        if model.protrusion is not None:
+            fine = (model.protrusion(XC, YC) > 0) & (rec <= max_recess_m)
+        pts_x, pts_y, w, r = [XC[~fine]], [YC[~fine]], [(DX * DY)[~fine]], [rec[~fine]]
+        for i, j in zip(*np.nonzero(fine)):
+            nx_ = max(1, int(np.ceil(dx[i] / fine_m[0])))
+            ny_ = max(1, int(np.ceil(dy[j] / fine_m[1])))
+            sx = x[i] + (np.arange(nx_) + 0.5) * dx[i] / nx_
+            sy = y[j] + (np.arange(ny_) + 0.5) * dy[j] / ny_
+            SX, SY = np.meshgrid(sx, sy, indexing="ij")
+            pts_x.append(SX.ravel())
+            pts_y.append(SY.ravel())
+            w.append(np.full(SX.size, dx[i] * dy[j] / SX.size))
+            r.append(np.full(SX.size, rec[i, j]))
+        px, py = np.concatenate(pts_x), np.concatenate(pts_y)
+        h0, c = model._spacing_coefficients(px, py, np.concatenate(r))
+        return cls(px, py, np.concatenate(w), h0 * H_REF, c * H_REF)
+
+    def spacing(self, v: np.ndarray) -> np.ndarray:
+        return self.h0 + self.c @ v
+
+
+class InterfaceForces:
+    """Adhesion, contact and friction on a slider, as a force-balance term.
+
+    Calling it with v returns (g, g_v, info): g (3,) = (vertical force N, pitch torque N m,
+    roll torque N m) about the pivot, g_v its Jacobian (3, 4) w.r.t. v, and info the force
+    components (N, magnitudes) and their torques.  Friction = mu x contact force along the
+    disk velocity, acting in the ABS plane a slider thickness below the pivot (a +x drag
+    lowers the pitch), like the air shear.
+    """
+
+    def __init__(self, model, params: InterfaceParams, quadrature: SurfaceQuadrature | None = None):
+        self.params = params
+        self.table = interface_table(params)
+        self.quad = quadrature or SurfaceQuadrature.build(model)
+        q = self.quad
+        xp, yp = model.slider.pivot_m
+        self.arm_pitch = xp - q.x_m
+        self.arm_roll = yp - q.y_m
+        self.thickness = model.slider.thickness_m
+        ux, uy = model.conditions.velocity_m_s
+        speed = np.hypot(ux, uy)
+        self.direction = (ux / speed, uy / speed)
+
+    def pressures(self, v: np.ndarray, derivative: bool = False):
+        return self.table.evaluate(self.quad.spacing(v), derivative=derivative)
+
+    def __call__(self, v: np.ndarray):
+        q = self.quad
+        vals, ders = self.pressures(v, derivative=True)
+        w = q.weight_m2
+        adh = vals["adhesion_noncontact"] + vals["adhesion_lube"] + vals["adhesion_solid"]
+        dadh = ders["adhesion_noncontact"] + ders["adhesion_lube"] + ders["adhesion_solid"]
+        net = vals["contact"] - adh  # N/m^2, positive pushes the slider away from the disk
+        dnet = ders["contact"] - dadh
+        contact = float(w @ vals["contact"])
+        dcontact = (w * ders["contact"]) @ q.c
+        mu, T = self.params.friction, self.thickness
+        fx, fy = mu * contact * self.direction[0], mu * contact * self.direction[1]
+        g = np.array([w @ net,
+                      (w * self.arm_pitch) @ net - T * fx,
+                      (w * self.arm_roll) @ net - T * fy])
+        g_v = np.stack([(w * dnet) @ q.c,
+                        (w * self.arm_pitch * dnet) @ q.c - T * mu * self.direction[0] * dcontact,
+                        (w * self.arm_roll * dnet) @ q.c - T * mu * self.direction[1] * dcontact])
+        info = {k: float(w @ vals[k]) for k in ("adhesion_noncontact", "adhesion_lube", "adhesion_solid")}
+        info["adhesion"] = float(w @ adh)
+        info["contact"] = contact
+        info["friction"] = float(mu * contact)
+        info["interface_net"] = float(g[0])
+        info["interface_pitch"] = float(g[1])
+        info["interface_roll"] = float(g[2])
+        return g, g_v, info
+
+    def min_spacing(self, v: np.ndarray) -> float:
+        return float(self.quad.spacing(v).min())
