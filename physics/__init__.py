@@ -19,7 +19,16 @@ from .equilibrium import (
 )
 from .grid import GridSettings, make_grid
 from .interface import InterfaceParams, interface_pressures, interface_table
-from .slider import GF, Conditions, Protrusion, Region, Slider, SliderFormatError, load_slider, recess_from_array
+from .slider import (
+    GF,
+    Conditions,
+    Protrusion,
+    Region,
+    Slider,
+    SliderFormatError,
+    load_slider,
+    recess_from_array,
+)
 
 __all__ = [
     "Boundary", "Branch", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",

@@ -60,6 +60,25 @@ def _cmd_solve(args) -> int:
     return 0 if eq.converged else 1
 
 
+def _cmd_study(args) -> int:
+    from .study import CASES, run_study
+
+    cases = args.cases.split(",") if args.cases else None
+    if cases:
+        bad = [c for c in cases if c not in CASES]
+        if bad:
+            raise ValueError(f"unknown study case(s) {bad}; choose from {list(CASES)}")
+    summary = run_study(args.out, tp_max=args.tp_max, workers=args.workers, cases=cases)
+    print(f"{'case':<8s} {'onset TP':>9s} {'onset d*':>9s} {'end TP':>8s} {'end d*':>8s}  (nm)")
+    for name, row in summary["cases"].items():
+        on, end = row["onset"] or {}, row["end"] or {}
+        fmt = lambda d, k: f"{d[k]:9.3f}" if k in d else f"{'-':>9s}"  # noqa: E731
+        print(f"{name:<8s} {fmt(on, 'tp_nm')} {fmt(on, 'min_spacing_nm')} {fmt(end, 'tp_nm')} "
+              f"{fmt(end, 'min_spacing_nm')}")
+    print(f"wrote {args.out}/study.json and figures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m physics", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -75,6 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
     s.add_argument("--plot", metavar="DIR", default=None, help="save pressure and spacing maps (PNG) here")
     s.set_defaults(func=_cmd_solve)
+    st = sub.add_parser("study", help="reproduce the lubricant-contact stability study (Figs. 4-12)")
+    st.add_argument("--out", default="study", help="output folder (resumes from its cases/)")
+    st.add_argument("--tp-max", type=float, default=45.0, help="upper end of the TP sweeps (nm)")
+    st.add_argument("--workers", type=int, default=None, help="processes (default: one per case, up to CPUs)")
+    st.add_argument("--cases", default=None, help="comma-separated subset, e.g. t1.0_B,t0.8_B")
+    st.set_defaults(func=_cmd_study)
     return ap
 
 

@@ -23,8 +23,9 @@ and used on the slider (:func:`sweep_protrusion`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -125,7 +126,7 @@ class ContinuationSettings:
 
 
 def continue_branch(problem, state0, stop: float, settings: ContinuationSettings,
-                    progress: Callable | None = None):
+                    progress: Callable | None = None, max_boundaries: int | None = None):
     """Follow a branch of ``problem`` from ``state0`` until its parameter passes ``stop``.
 
     ``problem`` provides: ``u(state)`` (scaled coordinates, last = parameter),
@@ -178,6 +179,9 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
         states.append(new)
         problem.release(cur)
         t = t_new
+        if max_boundaries is not None and len(boundaries) >= max_boundaries:
+            return (states, boundaries, True, f"stopped after {len(boundaries)} stability change(s) "
+                    f"at {problem.describe(new)}", rejected, iterations)
         if progress is not None:
             progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
         pn = problem.param(new)
@@ -312,7 +316,8 @@ class _SliderProblem:
 
 def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", conditions=None, grid=None,
                      start: Equilibrium | None = None, settings: ContinuationSettings | None = None,
-                     solver: SolverSettings | None = None, progress: bool | Callable = False) -> Branch:
+                     solver: SolverSettings | None = None, progress: bool | Callable = False,
+                     max_boundaries: int | None = None) -> Branch:
     """Follow the equilibrium branch from TP = ``tp_nm[0]`` to ``tp_nm[1]`` (nm) through
     folds, by pseudo-arclength continuation.
 
@@ -320,8 +325,9 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     included) and ``boundaries``: each change of stability, located to
     ``settings.boundary_tol`` (0.01 nm) in TP, with its kind (fold or eigenvalue
     crossing).  ``progress=True`` shows a progress bar (tqdm), or pass a callable taking
-    the fraction done.  A sweep that cannot continue says where and why (``converged`` is
-    False, ``message``), keeping the points it found.
+    the fraction done.  ``max_boundaries`` ends the sweep after that many stability
+    changes.  A sweep that cannot continue says where and why (``converged`` is False,
+    ``message``), keeping the points it found.
     """
     settings = settings or ContinuationSettings()
     solver = solver or SolverSettings()
@@ -353,7 +359,7 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
             _bar.refresh()
 
     try:
-        states, bounds, ok, msg, rej, its = continue_branch(problem, first, t1, settings, cb)
+        states, bounds, ok, msg, rej, its = continue_branch(problem, first, t1, settings, cb, max_boundaries)
     finally:
         if bar is not None:
             bar.close()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
 import numpy as np
 import scipy.sparse.linalg as spla
 
@@ -495,6 +496,30 @@ def get_interface(model: ReynoldsModel, params):
     return cache[params]
 
 
+def _tangent_predict(model, p, v, tp_new, conditions, extra):
+    """(p, v) moved to TP = ``tp_new`` along the tangent d(P, q)/dTP of the equilibrium
+    branch at (p, v).  Falls back to (p, v) with the new TP if the point is singular."""
+    scale = _var_scale(model)
+    ev = model.evaluate(p, v)
+    bal = force_balance(model, ev, p, v, conditions, extra)
+    v_new = v.copy()
+    v_new[3] = tp_new
+    try:
+        lu = spla.splu(ev.R_P, permc_spec="COLAMD")
+        Z = lu.solve(-ev.R_v * scale)
+        S = bal.G_v * scale + bal.G_P @ Z
+        dq = np.linalg.solve(S[:, :3], -S[:, 3])
+    except (RuntimeError, np.linalg.LinAlgError):
+        return p, v_new
+    dtau = (tp_new - v[3]) / scale[3]
+    dp = (Z[:, :3] @ dq + Z[:, 3]) * dtau
+    dv = np.zeros(N_VARS)
+    dv[:3] = dq * dtau * scale[:3]
+    dv[3] = tp_new - v[3]
+    alpha = _step_limit(model, p, dp, v, dv)
+    return p + alpha * dp, v + alpha * dv
+
+
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
                       protrusion_nm: float = 0.0, profile="B", interface=None,
                       start: Equilibrium | None = None,
@@ -514,9 +539,14 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     settings = settings or SolverSettings()
     model = get_model(slider, conditions, grid, profile)
     extra = get_interface(model, interface)
+    predictor_factorizations = 0
     if start is not None and start._model is not None and start._model.shape == model.shape:
         p0, v0 = start._p.copy(), start._v.copy()
-        v0[3] = protrusion_nm * NM
+        if v0[3] != protrusion_nm * NM:
+            # first-order (tangent) predictor along the branch: keeps a warm start on the
+            # branch it started from instead of letting Newton fall onto a neighbour
+            p0, v0 = _tangent_predict(model, p0, v0, protrusion_nm * NM, conditions, extra)
+            predictor_factorizations = 1
     else:
         p0 = np.ones(model.n)
         v0 = np.concatenate([default_start(slider), [protrusion_nm * NM]])
@@ -524,6 +554,7 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     crash = AIR_FLOOR_M if extra is None else None
     nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra,
                 pressure_first=None if start is not None else 0.1, crash_spacing=crash)
+    nr.factorizations += predictor_factorizations
     hmin = float(model.node_spacing(nr.v).min())
     if crash is not None and (nr.message.startswith("CRASH") or (nr.converged and hmin <= crash)):
         nr.converged = False

@@ -5,8 +5,9 @@ roughness (sigma ~ 0.65 nm), which under a protrusion tip is a few micrometres o
 surface.  The quadrature uses the air-bearing grid's cells (midpoint rule; cells never
 straddle a recess step) and subdivides every ABS-level cell under the protrusion into
 sub-cells of 0.5 x 1 um, so the contact patch is resolved whatever the air-bearing grid
-(checked against 4x finer sub-cells in the tests: forces within 0.1 %).  Forces depend on the attitude v = (h_te, pitch, roll, TP) only, not on
-the air pressure, so they add to the force balance and its v-Jacobian.
+(tests/test_stability.py checks it against a uniform 0.25 um grid: within 0.1 %).
+Forces depend on the attitude v = (h_te, pitch, roll, TP) only, not on the air pressure,
+so they add to the force balance and its v-Jacobian.
 """
 
 from __future__ import annotations

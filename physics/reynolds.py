@@ -122,11 +122,11 @@ class ReynoldsModel:
         cell_recess = slider.recess(XC, YC)
         self.cell_recess = cell_recess
         DX, DY = np.meshgrid(dx, dy, indexing="ij")
-        I, J = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
+        ci, cj = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
         node = lambda i, j: (i * ny + j).ravel()  # noqa: E731
         # four segments per cell: x-bottom, x-top, y-left, y-right
-        seg_a = np.concatenate([node(I, J), node(I, J + 1), node(I, J), node(I + 1, J)])
-        seg_b = np.concatenate([node(I + 1, J), node(I + 1, J + 1), node(I, J + 1), node(I + 1, J + 1)])
+        seg_a = np.concatenate([node(ci, cj), node(ci, cj + 1), node(ci, cj), node(ci + 1, cj)])
+        seg_b = np.concatenate([node(ci + 1, cj), node(ci + 1, cj + 1), node(ci, cj + 1), node(ci + 1, cj + 1)])
         seg_x = np.concatenate([XC, XC, XC - DX / 4, XC + DX / 4], axis=None)
         seg_y = np.concatenate([YC - DY / 4, YC + DY / 4, YC, YC], axis=None)
         delta = np.concatenate([DX, DX, DY, DY], axis=None) / L
@@ -264,7 +264,8 @@ class ReynoldsModel:
         Jv = dJ_dh[:, None] * self.seg_c
         R_v = np.zeros((self.n_nodes, N_VARS))
         for k in range(N_VARS):
-            R_v[:, k] = np.bincount(self.seg_a, Jv[:, k], self.n_nodes) - np.bincount(self.seg_b, Jv[:, k], self.n_nodes)
+            R_v[:, k] = (np.bincount(self.seg_a, Jv[:, k], self.n_nodes)
+                         - np.bincount(self.seg_b, Jv[:, k], self.n_nodes))
         R_v = R_v[self.interior]
         W_P = self.force_weights[:, self.interior]
         W_v = np.zeros((3, N_VARS))

@@ -3,10 +3,10 @@ on the slider."""
 
 import numpy as np
 import pytest
+from problems import roll_mode_problem, spring_adhesion_problem
 from scipy.optimize import brentq
 
 from physics.continuation import ContinuationSettings, continue_branch
-from problems import roll_mode_problem, spring_adhesion_problem
 
 
 def test_folds_of_spring_adhesion_model_match_closed_form():

@@ -10,11 +10,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from problems import incompressible_plane_load, plane_slider, reynolds_1d
 
 import physics
 from physics.equilibrium import force_balance, get_model
 from physics.reynolds import bernoulli
-from problems import incompressible_plane_load, plane_slider, reynolds_1d
 
 PA = 101325.0
 

@@ -1,0 +1,379 @@
+"""Reproduce the lubricant-contact stability study (spec §6) on the femto-public slider.
+
+For each case (lubricant thickness t and protrusion profile) three branch pieces are
+traced by pseudo-arclength continuation in TP:
+
+* ``flying``: from TP = 0 up the stable flying branch to its fold (point A, the onset of
+  instability: the protrusion sinks into the lubricant and adhesion outgrows the air
+  bearing's stiffening), then on along the unstable branch beyond the fold;
+* ``contact_up`` / ``contact_down``: the solid-contact branch the slider jumps to at the
+  fold, followed up in TP and down in TP until it loses stability (point C: below C no
+  contact state is stable; above it solid contact has restored stability).
+
+Case results are cached as JSON in ``OUT/cases`` (atomic writes), so an interrupted study
+resumes without recomputing finished cases.  ``make_figures`` draws Figs. 4-12.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .continuation import sweep_protrusion
+from .equilibrium import NM, solve_equilibrium
+from .interface import InterfaceParams, interface_pressures
+from .slider import load_slider
+
+CASES = {
+    "t0.8_B": (0.8, "B"),
+    "t1.0_B": (1.0, "B"),
+    "t1.2_B": (1.2, "B"),
+    "t1.0_I": (1.0, "I"),
+    "t1.0_J": (1.0, "J"),
+}
+FORCE_KEYS = ("air_bearing", "adhesion", "adhesion_noncontact", "adhesion_lube", "adhesion_solid",
+              "contact", "friction", "interface_net")
+
+
+def _point_record(eq) -> dict:
+    return {
+        "tp_nm": eq.protrusion_nm, "min_spacing_nm": eq.min_spacing_nm, "fh_transducer_nm": eq.fh_transducer_nm,
+        "h_te_nm": eq.h_te_nm, "pitch_urad": eq.pitch_urad, "roll_urad": eq.roll_urad,
+        "stable": bool(eq.stable), "det_k": eq.det_k, "min_sym_eigenvalue": eq.min_sym_eigenvalue,
+        "eigenvalues_real": [float(e.real) for e in eq.eigenvalues],
+        "eigenvalues_imag": [float(e.imag) for e in eq.eigenvalues],
+        **{k: eq.forces.get(k, 0.0) for k in FORCE_KEYS},
+    }
+
+
+def _branch_record(br) -> dict:
+    return {
+        "converged": br.converged, "message": br.message, "newton_iterations": br.newton_iterations,
+        "steps_rejected": br.steps_rejected,
+        "points": [_point_record(p) for p in br.points],
+        "boundaries": [{"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind, "index": b.index,
+                        "stable_before": b.stable_before, "stable_after": b.stable_after} for b in br.boundaries],
+    }
+
+
+def jump_to_contact(slider, fold_eq, interface, profile, tp_nm, pushes_nm=(0.5, 1.0, 0.25, 1.5)):
+    """The state the slider jumps to past a fold: an equilibrium at ``tp_nm`` found by
+    pushing the fold state into the disk (its spacing lowered by d* + push) and letting
+    Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
+    for push in pushes_nm:
+        st = copy.copy(fold_eq)
+        st._v = fold_eq._v.copy()
+        st._v[0] -= (fold_eq.min_spacing_nm + push) * NM
+        eq = solve_equilibrium(slider, protrusion_nm=tp_nm, profile=profile, interface=interface, start=st)
+        if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:
+            return eq
+    return None
+
+
+def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0) -> dict:
+    """Trace one case; returns a JSON-able record (branches, A, B, C, disturbances)."""
+    t_lube, profile = CASES[name]
+    slider = load_slider(slider_name)
+    ip = InterfaceParams(lube_thickness_m=t_lube * NM)
+    t0 = time.perf_counter()
+    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max}
+    flying = sweep_protrusion(slider, (0.0, tp_max), interface=ip, profile=profile)
+    out["flying"] = _branch_record(flying)
+    folds = [b for b in flying.boundaries if b.stable_before and not b.stable_after]
+    onset = folds[0] if folds else None
+    out["onset"] = None if onset is None else {"tp_nm": onset.tp_nm, "min_spacing_nm": onset.min_spacing_nm,
+                                                "kind": onset.kind}
+    end = None
+    if onset is not None:
+        tp_jump = onset.tp_nm + 0.02
+        jump = jump_to_contact(slider, onset.point, ip, profile, tp_jump)
+        if jump is not None:
+            out["jump"] = {"tp_nm": tp_jump, "from_min_spacing_nm": onset.min_spacing_nm,
+                           "to_min_spacing_nm": jump.min_spacing_nm}
+            up = sweep_protrusion(slider, (tp_jump, tp_max), interface=ip, profile=profile, start=jump)
+            down = sweep_protrusion(slider, (tp_jump, 0.0), interface=ip, profile=profile, start=jump,
+                                    max_boundaries=1)
+            out["contact_up"] = _branch_record(up)
+            out["contact_down"] = _branch_record(down)
+            lost = [b for b in down.boundaries if b.stable_before and not b.stable_after]
+            if lost:
+                end = lost[0]
+                out["end"] = {"tp_nm": end.tp_nm, "min_spacing_nm": end.min_spacing_nm, "kind": end.kind}
+        else:
+            out["jump"] = None
+    out.setdefault("end", None)
+    if name == "t1.0_B" and onset is not None:
+        out["disturbance"] = _disturbances(slider, ip, profile, flying, onset, end)
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def _disturbances(slider, ip, profile, flying, onset, end) -> dict:
+    """Fig. 7: net force vs +-2 % spacing disturbance at A (onset), B (an unstable state on
+    the branch beyond the fold, at mid TP of the instability region) and C (end)."""
+    res = {}
+    pts = {"A": onset.point}
+    if end is not None:
+        pts["C"] = end.point
+        tp_b = 0.5 * (onset.tp_nm + end.tp_nm)
+        unstable = [p for p in flying.points[onset.index:] if not p.stable]
+        if unstable:
+            pts["B"] = min(unstable, key=lambda p: abs(p.protrusion_nm - tp_b))
+    for key, eq in pts.items():
+        d = eq.disturbance(0.02, 21)
+        res[key] = {"tp_nm": eq.protrusion_nm, "min_spacing_nm": eq.min_spacing_nm, "stable": bool(eq.stable),
+                    "fraction": d.fraction.tolist(), "delta_nm": d.delta_nm.tolist(),
+                    "net_force_n": d.net_force_n.tolist()}
+    return res
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, workers: int | None = None,
+              executor: Executor | None = None, cases=None, progress: bool = True) -> dict:
+    """Compute (or resume) every case, write ``study.json`` and the figures into ``out_dir``."""
+    out_dir = Path(out_dir)
+    case_dir = out_dir / "cases"
+    case_dir.mkdir(parents=True, exist_ok=True)
+    names = list(cases or CASES)
+    results = {}
+    todo = []
+    for n in names:
+        f = case_dir / f"{n}.json"
+        if f.exists():
+            rec = json.loads(f.read_text())
+            if rec.get("tp_max_nm") == tp_max:
+                results[n] = rec
+                continue
+        todo.append(n)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(names), initial=len(names) - len(todo), desc="study cases", unit="case")
+    if todo:
+        own = executor is None
+        ex = executor or ProcessPoolExecutor(max_workers=workers or min(len(todo), os.cpu_count() or 1))
+        try:
+            futs = {ex.submit(run_case, n, slider_name, tp_max): n for n in todo}
+            from concurrent.futures import as_completed
+
+            for fut in as_completed(futs):
+                n = futs[fut]
+                rec = fut.result()
+                _write_json(case_dir / f"{n}.json", rec)
+                results[n] = rec
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if own:
+                ex.shutdown(cancel_futures=True)
+    if bar is not None:
+        bar.close()
+    summary = summarize(results, slider_name)
+    _write_json(out_dir / "study.json", summary)
+    make_figures(results, out_dir, slider_name)
+    return summary
+
+
+def summarize(results: dict, slider_name: str) -> dict:
+    rows = {}
+    for n, r in results.items():
+        rows[n] = {"lube_nm": r["lube_nm"], "profile": r["profile"], "onset": r["onset"], "end": r["end"],
+                   "jump": r.get("jump"), "seconds": r["seconds"],
+                   "points": sum(len(r[k]["points"]) for k in ("flying", "contact_up", "contact_down") if k in r)}
+    return {"slider": slider_name, "interface": asdict(InterfaceParams()), "cases": rows,
+            "notes": ("onset = fold of the stable flying branch (A); end = where the solid-contact branch "
+                      "loses stability when TP decreases (C); between them the slider has no stable state "
+                      "with d* between the two branches, and the jump at the fold is recorded.")}
+
+
+# ---------------------------------------------------------------------------------------
+# figures
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path):
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=130)
+    os.replace(tmp, path)
+
+
+def _pieces(rec):
+    for key in ("flying", "contact_up", "contact_down"):
+        if rec.get(key):
+            yield key, rec[key]["points"]
+
+
+def _arr(points, key):
+    return np.array([p[key] for p in points], float)
+
+
+def _plot_branches(ax, rec, ykey="min_spacing_nm", color="C0", label=None, marks=True):
+    """Stable states solid, unstable dashed; the fold's jump as an arrow."""
+    first = True
+    for _, pts in _pieces(rec):
+        tp, y = _arr(pts, "tp_nm"), _arr(pts, ykey)
+        st = np.array([p["stable"] for p in pts])
+        ys = np.where(st, y, np.nan)
+        yu = np.where(~st, y, np.nan)
+        # keep the lines joined at stability changes
+        for i in range(1, len(st)):
+            if st[i] != st[i - 1]:
+                ys[i - 1 if not st[i - 1] else i] = y[i - 1 if not st[i - 1] else i]
+        ax.plot(tp, ys, "-", color=color, lw=1.8, label=label if first else None)
+        ax.plot(tp, yu, "--", color=color, lw=1.2, alpha=0.8)
+        first = False
+    if marks and ykey == "min_spacing_nm" and rec.get("jump") and rec.get("onset"):
+        j = rec["jump"]
+        ax.annotate("", xy=(j["tp_nm"], j["to_min_spacing_nm"]), xytext=(j["tp_nm"], j["from_min_spacing_nm"]),
+                    arrowprops=dict(arrowstyle="->", color=color, lw=1.0, ls=":"))
+
+
+def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Path]:
+    plt = _plt()
+    out_dir = Path(out_dir)
+    paths = []
+    base = results.get("t1.0_B")
+    unstable_note = "solid: stable, dashed: unstable, dotted arrow: jump at the fold"
+
+    def finish(fig, name):
+        fig.tight_layout()
+        p = out_dir / name
+        _save(fig, p)
+        plt.close(fig)
+        paths.append(p)
+
+    if base:
+        # Fig. 4: d* vs TP with A, B, C
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        _plot_branches(ax, base, label="t = 1.0 nm, profile B")
+        dist = base.get("disturbance", {})
+        for key, mk in (("A", "o"), ("B", "s"), ("C", "^")):
+            if key in dist:
+                ax.plot(dist[key]["tp_nm"], dist[key]["min_spacing_nm"], mk, color="k", ms=7)
+                ax.annotate(key, (dist[key]["tp_nm"], dist[key]["min_spacing_nm"]), textcoords="offset points",
+                            xytext=(6, 6))
+        ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
+        ax.text(0.5, 1.05, "lubricant surface (t)", color="0.4", fontsize=8)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
+               title=f"Fig. 4  d* vs TP ({unstable_note})")
+        ax.title.set_fontsize(9)
+        ax.legend()
+        finish(fig, "fig04_dstar_vs_tp.png")
+
+        # Figs. 5, 6, 9: forces along the branches
+        for name, keys, title in (
+            ("fig05_interfacial_force.png", (("interface_net", "net interfacial (contact - adhesion)"),
+                                             ("adhesion", "adhesion")), "Fig. 5  interfacial force and adhesion"),
+            ("fig06_contact_force.png", (("contact", "contact"),), "Fig. 6  contact force"),
+            ("fig09_adhesion_parts.png", (("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
+                                          ("adhesion_solid", "solid contact")),
+             "Fig. 9  adhesion parts at equilibrium"),
+        ):
+            fig, ax = plt.subplots(figsize=(7, 4.5))
+            for k, (key, lab) in enumerate(keys):
+                _plot_branches(ax, base, ykey=key, color=f"C{k}", label=lab, marks=False)
+            ax.set(xlabel="protrusion TP* (nm)", ylabel="force (N)", title=f"{title} vs TP (t = 1.0 nm)")
+            ax.legend(fontsize=8)
+            ax.text(0.01, 0.01, unstable_note, transform=ax.transAxes, fontsize=7, color="0.4")
+            finish(fig, name)
+
+        # Fig. 7: disturbance
+        if dist:
+            fig, ax = plt.subplots(figsize=(7, 4.5))
+            for key, mk in (("A", "o"), ("B", "s"), ("C", "^")):
+                if key in dist:
+                    d = dist[key]
+                    ax.plot(100 * np.array(d["fraction"]), 1e3 * np.array(d["net_force_n"]), mk + "-", ms=3,
+                            label=f"{key}: TP {d['tp_nm']:.2f} nm, d* {d['min_spacing_nm']:.2f} nm"
+                                  f" ({'stable' if d['stable'] else 'unstable'})")
+            ax.axhline(0, color="0.5", lw=0.8)
+            ax.set(xlabel="spacing disturbance (% of h_te), pitch and roll fixed", ylabel="net vertical force (mN)",
+                   title="Fig. 7  net force under spacing disturbances (restoring: falls with spacing)")
+            ax.title.set_fontsize(9)
+            ax.legend(fontsize=8)
+            finish(fig, "fig07_disturbance.png")
+
+        # Fig. 8: adhesion vs spacing
+        d = np.linspace(-1.5, 5, 600) * NM
+        pr = interface_pressures(d, InterfaceParams(lube_thickness_m=1.0 * NM))
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        tot = pr["adhesion_noncontact"] + pr["adhesion_lube"] + pr["adhesion_solid"]
+        ax.plot(d / NM, tot / 1e6, "k-", lw=2, label="total adhesion")
+        for k, lab in (("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
+                       ("adhesion_solid", "solid contact")):
+            ax.plot(d / NM, pr[k] / 1e6, label=lab)
+        ax.plot(d / NM, pr["contact"] / 1e6, ":", color="0.3", label="contact pressure")
+        for key in ("A", "C"):
+            if key in dist:
+                ax.axvline(dist[key]["min_spacing_nm"], color="0.5", ls="--", lw=0.8)
+                ax.text(dist[key]["min_spacing_nm"], ax.get_ylim()[1] * 0.9, f" {key}", color="0.3")
+        ax.set(xlabel="local spacing d (nm)", ylabel="pressure (MPa)", ylim=(0, 1.3 * tot.max() / 1e6),
+               title="Fig. 8  adhesion and its parts vs spacing (t = 1.0 nm)")
+        ax.legend(fontsize=8)
+        finish(fig, "fig08_adhesion_vs_spacing.png")
+
+    # Fig. 10 / 12: d* vs TP per case group
+    for name, group, title in (("fig10_lube_thickness.png", ("t0.8_B", "t1.0_B", "t1.2_B"),
+                                "Fig. 10  d* vs TP for lubricant thickness t"),
+                               ("fig12_profiles.png", ("t1.0_I", "t1.0_B", "t1.0_J"),
+                                "Fig. 12  d* vs TP for protrusion profiles (t = 1.0 nm)")):
+        present = [g for g in group if g in results]
+        if not present:
+            continue
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for k, g in enumerate(present):
+            r = results[g]
+            lab = f"t = {r['lube_nm']} nm" if name.startswith("fig10") else f"case {r['profile']}"
+            if r["onset"]:
+                lab += f": onset TP {r['onset']['tp_nm']:.2f}, d* {r['onset']['min_spacing_nm']:.2f} nm"
+            _plot_branches(ax, r, color=f"C{k}", label=lab)
+            if r["onset"]:
+                ax.plot(r["onset"]["tp_nm"], r["onset"]["min_spacing_nm"], "o", color=f"C{k}")
+            if r["end"]:
+                ax.plot(r["end"]["tp_nm"], r["end"]["min_spacing_nm"], "^", color=f"C{k}")
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
+               title=f"{title}\n(o onset / critical point, ^ end of instability; {unstable_note})")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=8)
+        finish(fig, name)
+
+    # Fig. 11: protrusion profiles
+    slider = load_slider(slider_name)
+    pz = slider.protrusion
+    fig, axs = plt.subplots(1, 2, figsize=(9, 3.8))
+    x = np.linspace(pz.center_m[0] - 1.3 * pz.half_width_m[0] * 1.25, slider.length_m, 400)
+    wy = 1.3 * pz.half_width_m[1] * 1.25
+    y = np.linspace(pz.center_m[1] - wy, pz.center_m[1] + wy, 400)
+    for prof in ("I", "B", "J"):
+        f = slider.protrusion_map(prof)
+        axs[0].plot(x * 1e3, f(x, np.full_like(x, pz.center_m[1])), label=f"case {prof}")
+        axs[1].plot(y * 1e3, f(np.full_like(y, pz.center_m[0]), y), label=f"case {prof}")
+    axs[0].set(xlabel="x (mm), trailing edge at right", ylabel="protrusion / TP*", title="along the length")
+    axs[1].set(xlabel="y (mm)", title="across the width (through the peak)")
+    axs[0].legend()
+    fig.suptitle("Fig. 11  protrusion profiles: I steepened (0.8x width), B base, J flattened (1.25x)", fontsize=9)
+    finish(fig, "fig11_protrusion_profiles.png")
+    return paths
