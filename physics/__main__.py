@@ -68,7 +68,12 @@ def _cmd_study(args) -> int:
         bad = [c for c in cases if c not in CASES]
         if bad:
             raise ValueError(f"unknown study case(s) {bad}; choose from {list(CASES)}")
-    summary = run_study(args.out, tp_max=args.tp_max, workers=args.workers, cases=cases)
+    from . import GridSettings
+
+    grid = GridSettings(nx=args.nx, ny=args.ny) if (args.nx or args.ny) else None
+    if grid is not None and not (args.nx and args.ny):
+        raise ValueError("give both --nx and --ny")
+    summary = run_study(args.out, tp_max=args.tp_max, workers=args.workers, cases=cases, grid=grid)
     print(f"{'case':<8s} {'onset TP':>9s} {'onset d*':>9s} {'end TP':>8s} {'end d*':>8s}  (nm)")
     for name, row in summary["cases"].items():
         on, end = row["onset"] or {}, row["end"] or {}
@@ -99,6 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--tp-max", type=float, default=45.0, help="upper end of the TP sweeps (nm)")
     st.add_argument("--workers", type=int, default=None, help="processes (default: one per case, up to CPUs)")
     st.add_argument("--cases", default=None, help="comma-separated subset, e.g. t1.0_B,t0.8_B")
+    st.add_argument("--nx", type=int, default=None, help="grid nodes along the length (quick looks)")
+    st.add_argument("--ny", type=int, default=None, help="grid nodes across the width")
     st.set_defaults(func=_cmd_study)
     return ap
 

@@ -74,7 +74,8 @@ class Branch:
     converged: bool
     message: str
     steps_rejected: int = 0
-    newton_iterations: int = 0
+    newton_iterations: int = 0  # corrector iterations of the accepted points
+    rejected_iterations: int = 0  # iterations spent on trial steps that were rejected
 
     def _arr(self, name):
         return np.array([getattr(p, name) for p in self.points])
@@ -134,7 +135,7 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
     ``correct(state, t, u_pred, ds)`` -> (state | None, iterations), ``stability(state)``
     -> (stable, det, min_real_eig), and ``at_param(state, value)`` -> state | None (a
     fixed-parameter solve near ``state``).  Returns (states, boundaries, ok, message,
-    rejected, iterations).
+    rejected, (iterations, wasted)).
     """
     s = settings
     p0 = problem.param(state0)
@@ -145,7 +146,7 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
     if t[-1] * direction < 0:
         t = -t
     ds = s.ds
-    rejected = iterations = 0
+    rejected = iterations = wasted = 0
     span = abs(stop - p0)
     while True:
         if len(states) >= s.max_points:
@@ -153,7 +154,6 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
         cur = states[-1]
         u_pred = problem.u(cur) + ds * t
         new, its = problem.correct(cur, t, u_pred, ds)
-        iterations += its
         t_new = None
         if new is not None:
             t_new = problem.tangent(new, t)
@@ -162,11 +162,12 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
                 new = None
         if new is None:
             rejected += 1
+            wasted += its
             ds *= 0.5
             if ds < s.ds_min:
                 return (states, boundaries, False,
                         f"continuation cannot proceed past {problem.describe(cur)}: the corrector fails "
-                        f"even at the minimum step {s.ds_min:g}", rejected, iterations)
+                        f"even at the minimum step {s.ds_min:g}", rejected, (iterations, wasted))
             continue
         st_a = problem.stability(cur)[0]
         st_b = problem.stability(new)[0]
@@ -177,11 +178,12 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
             kind = "fold" if np.sign(t[-1]) != np.sign(t_new[-1]) else "eigenvalue crossing"
             boundaries.append(_locate(problem, cur, t, ds, kind, len(states), st_a, st_b, s))
         states.append(new)
+        iterations += its
         problem.release(cur)
         t = t_new
         if max_boundaries is not None and len(boundaries) >= max_boundaries:
             return (states, boundaries, True, f"stopped after {len(boundaries)} stability change(s) "
-                    f"at {problem.describe(new)}", rejected, iterations)
+                    f"at {problem.describe(new)}", rejected, (iterations, wasted))
         if progress is not None:
             progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
         pn = problem.param(new)
@@ -193,7 +195,7 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
             return states, boundaries, True, "reached the end of the range", rejected, iterations
         if (pn - p0) * direction < -1e-9 * max(span, 1.0):
             return (states, boundaries, True,
-                    f"the branch turned back and left the range at {problem.describe(new)}", rejected, iterations)
+                    f"the branch turned back and left the range at {problem.describe(new)}", rejected, (iterations, wasted))
         ds = float(np.clip(ds * (1.5 if its <= s.target_iterations - 1 else 1.0 if its <= s.target_iterations
                                  else 0.6), s.ds_min, s.ds_max))
 
@@ -363,7 +365,7 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     finally:
         if bar is not None:
             bar.close()
-    return Branch([st[1] for st in states], bounds, ok, msg, rej, its)
+    return Branch([st[1] for st in states], bounds, ok, msg, rej, its[0], its[1])
 
 
 @dataclass

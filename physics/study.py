@@ -56,14 +56,14 @@ def _point_record(eq) -> dict:
 def _branch_record(br) -> dict:
     return {
         "converged": br.converged, "message": br.message, "newton_iterations": br.newton_iterations,
-        "steps_rejected": br.steps_rejected,
+        "steps_rejected": br.steps_rejected, "rejected_iterations": br.rejected_iterations,
         "points": [_point_record(p) for p in br.points],
         "boundaries": [{"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind, "index": b.index,
                         "stable_before": b.stable_before, "stable_after": b.stable_after} for b in br.boundaries],
     }
 
 
-def jump_to_contact(slider, fold_eq, interface, profile, tp_nm, pushes_nm=(0.5, 1.0, 0.25, 1.5)):
+def jump_to_contact(slider, fold_eq, interface, profile, tp_nm, grid=None, pushes_nm=(0.5, 1.0, 0.25, 1.5)):
     """The state the slider jumps to past a fold: an equilibrium at ``tp_nm`` found by
     pushing the fold state into the disk (its spacing lowered by d* + push) and letting
     Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
@@ -71,20 +71,21 @@ def jump_to_contact(slider, fold_eq, interface, profile, tp_nm, pushes_nm=(0.5, 
         st = copy.copy(fold_eq)
         st._v = fold_eq._v.copy()
         st._v[0] -= (fold_eq.min_spacing_nm + push) * NM
-        eq = solve_equilibrium(slider, protrusion_nm=tp_nm, profile=profile, interface=interface, start=st)
+        eq = solve_equilibrium(slider, grid=grid, protrusion_nm=tp_nm, profile=profile, interface=interface,
+                               start=st)
         if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:
             return eq
     return None
 
 
-def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0) -> dict:
+def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0, grid=None) -> dict:
     """Trace one case; returns a JSON-able record (branches, A, B, C, disturbances)."""
     t_lube, profile = CASES[name]
     slider = load_slider(slider_name)
     ip = InterfaceParams(lube_thickness_m=t_lube * NM)
     t0 = time.perf_counter()
-    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max}
-    flying = sweep_protrusion(slider, (0.0, tp_max), interface=ip, profile=profile)
+    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max, "grid": _grid_key(grid)}
+    flying = sweep_protrusion(slider, (0.0, tp_max), interface=ip, profile=profile, grid=grid)
     out["flying"] = _branch_record(flying)
     folds = [b for b in flying.boundaries if b.stable_before and not b.stable_after]
     onset = folds[0] if folds else None
@@ -93,12 +94,12 @@ def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0)
     end = None
     if onset is not None:
         tp_jump = onset.tp_nm + 0.02
-        jump = jump_to_contact(slider, onset.point, ip, profile, tp_jump)
+        jump = jump_to_contact(slider, onset.point, ip, profile, tp_jump, grid)
         if jump is not None:
             out["jump"] = {"tp_nm": tp_jump, "from_min_spacing_nm": onset.min_spacing_nm,
                            "to_min_spacing_nm": jump.min_spacing_nm}
-            up = sweep_protrusion(slider, (tp_jump, tp_max), interface=ip, profile=profile, start=jump)
-            down = sweep_protrusion(slider, (tp_jump, 0.0), interface=ip, profile=profile, start=jump,
+            up = sweep_protrusion(slider, (tp_jump, tp_max), interface=ip, profile=profile, start=jump, grid=grid)
+            down = sweep_protrusion(slider, (tp_jump, 0.0), interface=ip, profile=profile, start=jump, grid=grid,
                                     max_boundaries=1)
             out["contact_up"] = _branch_record(up)
             out["contact_down"] = _branch_record(down)
@@ -134,6 +135,13 @@ def _disturbances(slider, ip, profile, flying, onset, end) -> dict:
     return res
 
 
+def _grid_key(grid) -> list[int]:
+    from .grid import GridSettings
+
+    g = grid or GridSettings()
+    return [g.nx, g.ny]
+
+
 def _write_json(path: Path, data) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=1))
@@ -141,8 +149,12 @@ def _write_json(path: Path, data) -> None:
 
 
 def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, workers: int | None = None,
-              executor: Executor | None = None, cases=None, progress: bool = True) -> dict:
-    """Compute (or resume) every case, write ``study.json`` and the figures into ``out_dir``."""
+              executor: Executor | None = None, cases=None, progress: bool = True, grid=None) -> dict:
+    """Compute (or resume) every case, write ``study.json`` and the figures into ``out_dir``.
+
+    Finished cases are kept in ``out_dir/cases/*.json`` and reused when the TP range and
+    grid match, so an interrupted study picks up where it stopped.  Cases run in parallel
+    on ``workers`` processes, or on any ``concurrent.futures`` ``executor``."""
     out_dir = Path(out_dir)
     case_dir = out_dir / "cases"
     case_dir.mkdir(parents=True, exist_ok=True)
@@ -153,7 +165,7 @@ def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, 
         f = case_dir / f"{n}.json"
         if f.exists():
             rec = json.loads(f.read_text())
-            if rec.get("tp_max_nm") == tp_max:
+            if rec.get("tp_max_nm") == tp_max and rec.get("grid") == _grid_key(grid):
                 results[n] = rec
                 continue
         todo.append(n)
@@ -166,7 +178,7 @@ def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, 
         own = executor is None
         ex = executor or ProcessPoolExecutor(max_workers=workers or min(len(todo), os.cpu_count() or 1))
         try:
-            futs = {ex.submit(run_case, n, slider_name, tp_max): n for n in todo}
+            futs = {ex.submit(run_case, n, slider_name, tp_max, grid): n for n in todo}
             from concurrent.futures import as_completed
 
             for fut in as_completed(futs):
@@ -274,7 +286,7 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
                 ax.annotate(key, (dist[key]["tp_nm"], dist[key]["min_spacing_nm"]), textcoords="offset points",
                             xytext=(6, 6))
         ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
-        ax.text(0.5, 1.05, "lubricant surface (t)", color="0.4", fontsize=8)
+        ax.text(30, 1.08, "d* = t (lubricant surface)", color="0.4", fontsize=8)
         ax.axhline(0.0, color="0.6", lw=0.8)
         ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
                title=f"Fig. 4  d* vs TP ({unstable_note})")
@@ -325,11 +337,12 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
                        ("adhesion_solid", "solid contact")):
             ax.plot(d / NM, pr[k] / 1e6, label=lab)
         ax.plot(d / NM, pr["contact"] / 1e6, ":", color="0.3", label="contact pressure")
+        ax.set_ylim(0, 1.3 * tot.max() / 1e6)
         for key in ("A", "C"):
             if key in dist:
                 ax.axvline(dist[key]["min_spacing_nm"], color="0.5", ls="--", lw=0.8)
-                ax.text(dist[key]["min_spacing_nm"], ax.get_ylim()[1] * 0.9, f" {key}", color="0.3")
-        ax.set(xlabel="local spacing d (nm)", ylabel="pressure (MPa)", ylim=(0, 1.3 * tot.max() / 1e6),
+                ax.text(dist[key]["min_spacing_nm"], ax.get_ylim()[1] * 0.9, f" d* at {key}", color="0.3")
+        ax.set(xlabel="local spacing d (nm)", ylabel="pressure (MPa)",
                title="Fig. 8  adhesion and its parts vs spacing (t = 1.0 nm)")
         ax.legend(fontsize=8)
         finish(fig, "fig08_adhesion_vs_spacing.png")
