@@ -148,9 +148,13 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
     ds = s.ds
     rejected = iterations = wasted = 0
     span = abs(stop - p0)
+
+    def done(ok: bool, message: str):
+        return states, boundaries, ok, message, rejected, (iterations, wasted)
+
     while True:
         if len(states) >= s.max_points:
-            return states, boundaries, False, f"stopped at the cap of {s.max_points} points", rejected, iterations
+            return done(False, f"stopped at the cap of {s.max_points} points")
         cur = states[-1]
         u_pred = problem.u(cur) + ds * t
         new, its = problem.correct(cur, t, u_pred, ds)
@@ -165,9 +169,8 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
             wasted += its
             ds *= 0.5
             if ds < s.ds_min:
-                return (states, boundaries, False,
-                        f"continuation cannot proceed past {problem.describe(cur)}: the corrector fails "
-                        f"even at the minimum step {s.ds_min:g}", rejected, (iterations, wasted))
+                return done(False, f"continuation cannot proceed past {problem.describe(cur)}: the corrector "
+                                   f"fails even at the minimum step {s.ds_min:g}")
             continue
         st_a = problem.stability(cur)[0]
         st_b = problem.stability(new)[0]
@@ -182,8 +185,7 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
         problem.release(cur)
         t = t_new
         if max_boundaries is not None and len(boundaries) >= max_boundaries:
-            return (states, boundaries, True, f"stopped after {len(boundaries)} stability change(s) "
-                    f"at {problem.describe(new)}", rejected, (iterations, wasted))
+            return done(True, f"stopped after {len(boundaries)} stability change(s) at {problem.describe(new)}")
         if progress is not None:
             progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
         pn = problem.param(new)
@@ -192,10 +194,9 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
             last = problem.at_param(states[-2], stop)
             if last is not None and problem.stability(last)[0] == problem.stability(states[-2])[0]:
                 states[-1] = last
-            return states, boundaries, True, "reached the end of the range", rejected, iterations
+            return done(True, "reached the end of the range")
         if (pn - p0) * direction < -1e-9 * max(span, 1.0):
-            return (states, boundaries, True,
-                    f"the branch turned back and left the range at {problem.describe(new)}", rejected, (iterations, wasted))
+            return done(True, f"the branch turned back and left the range at {problem.describe(new)}")
         ds = float(np.clip(ds * (1.5 if its <= s.target_iterations - 1 else 1.0 if its <= s.target_iterations
                                  else 0.6), s.ds_min, s.ds_max))
 
