@@ -7,7 +7,14 @@ the published study (``study``).
 """
 
 from . import slip
-from .continuation import Boundary, Branch, ContinuationSettings, sweep_protrusion
+from .continuation import (
+    Boundary,
+    Branch,
+    BranchSet,
+    ContinuationSettings,
+    sweep_protrusion,
+    trace_branches,
+)
 from .equilibrium import (
     Disturbance,
     Equilibrium,
@@ -31,8 +38,9 @@ from .slider import (
 )
 
 __all__ = [
-    "Boundary", "Branch", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
+    "Boundary", "Branch", "BranchSet", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
     "GridSettings", "InterfaceParams", "PressureField", "PressureResult", "Protrusion", "Region", "Slider",
     "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
     "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure", "sweep_protrusion",
+    "trace_branches",
 ]

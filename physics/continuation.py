@@ -22,6 +22,7 @@ and used on the slider (:func:`sweep_protrusion`).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -375,3 +376,65 @@ class _Start:
 
     p_int: np.ndarray
     v: np.ndarray
+
+
+# ---------------------------------------------------------------------------------------
+# the branch set of a design: flying branch through its fold, and the contact branch
+
+
+def jump_to_contact(slider, fold_eq, tp_nm, interface, profile="B", conditions=None, grid=None,
+                    pushes_nm=(0.5, 1.0, 0.25, 1.5)):
+    """The state the slider jumps to past a fold: an equilibrium at ``tp_nm`` found by
+    pushing the fold state into the disk (its spacing lowered by d* + push) and letting
+    Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
+    for push in pushes_nm:
+        st = copy.copy(fold_eq)
+        st._v = fold_eq._v.copy()
+        st._v[0] -= (fold_eq.min_spacing_nm + push) * NM
+        eq = solve_equilibrium(slider, conditions, grid, protrusion_nm=tp_nm, profile=profile, interface=interface,
+                               start=st)
+        if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:
+            return eq
+    return None
+
+
+@dataclass
+class BranchSet:
+    """The branches of one design over a TP range (see :func:`trace_branches`)."""
+
+    flying: Branch
+    contact_up: Branch | None = None
+    contact_down: Branch | None = None
+    onset: Boundary | None = None  # first loss of stability on the flying branch (A)
+    end: Boundary | None = None  # where the contact branch loses stability as TP falls (C)
+    jump: dict | None = None
+
+    def branches(self) -> list[tuple[str, Branch]]:
+        return [(k, b) for k in ("flying", "contact_up", "contact_down") if (b := getattr(self, k)) is not None]
+
+
+def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", conditions=None, grid=None,
+                   settings: ContinuationSettings | None = None) -> BranchSet:
+    """Trace a design through lubricant contact: the flying branch from TP = ``tp_nm[0]``
+    through its fold (the onset A), then the solid-contact branch the slider jumps to,
+    up to ``tp_nm[1]`` and down until it loses stability (the end C)."""
+    kw = dict(interface=interface, profile=profile, conditions=conditions, grid=grid, settings=settings)
+    t0, t1 = tp_nm
+    flying = sweep_protrusion(slider, (t0, t1), **kw)
+    out = BranchSet(flying)
+    lost = [b for b in flying.boundaries if b.stable_before and not b.stable_after]
+    if not lost or interface is None:
+        return out
+    out.onset = lost[0]
+    tp_jump = out.onset.tp_nm + 0.02
+    jump = jump_to_contact(slider, out.onset.point, tp_jump, interface, profile, conditions, grid)
+    if jump is None:
+        out.jump = None
+        return out
+    out.jump = {"tp_nm": tp_jump, "from_min_spacing_nm": out.onset.min_spacing_nm,
+                "to_min_spacing_nm": jump.min_spacing_nm}
+    out.contact_up = sweep_protrusion(slider, (tp_jump, t1), start=jump, **kw)
+    out.contact_down = sweep_protrusion(slider, (tp_jump, t0), start=jump, max_boundaries=1, **kw)
+    ends = [b for b in out.contact_down.boundaries if b.stable_before and not b.stable_after]
+    out.end = ends[0] if ends else None
+    return out

@@ -16,7 +16,6 @@ resumes without recomputing finished cases.  ``make_figures`` draws Figs. 4-12.
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import time
@@ -26,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .continuation import sweep_protrusion
-from .equilibrium import NM, solve_equilibrium
+from .continuation import trace_branches
+from .equilibrium import NM
 from .interface import InterfaceParams, interface_pressures
 from .slider import load_slider
 
@@ -63,53 +62,25 @@ def _branch_record(br) -> dict:
     }
 
 
-def jump_to_contact(slider, fold_eq, interface, profile, tp_nm, grid=None, pushes_nm=(0.5, 1.0, 0.25, 1.5)):
-    """The state the slider jumps to past a fold: an equilibrium at ``tp_nm`` found by
-    pushing the fold state into the disk (its spacing lowered by d* + push) and letting
-    Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
-    for push in pushes_nm:
-        st = copy.copy(fold_eq)
-        st._v = fold_eq._v.copy()
-        st._v[0] -= (fold_eq.min_spacing_nm + push) * NM
-        eq = solve_equilibrium(slider, grid=grid, protrusion_nm=tp_nm, profile=profile, interface=interface,
-                               start=st)
-        if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:
-            return eq
-    return None
-
-
 def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0, grid=None) -> dict:
     """Trace one case; returns a JSON-able record (branches, A, B, C, disturbances)."""
     t_lube, profile = CASES[name]
     slider = load_slider(slider_name)
     ip = InterfaceParams(lube_thickness_m=t_lube * NM)
     t0 = time.perf_counter()
-    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max, "grid": _grid_key(grid)}
-    flying = sweep_protrusion(slider, (0.0, tp_max), interface=ip, profile=profile, grid=grid)
+    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max, "grid": _grid_key(grid),
+           "end": None}
+    tr = trace_branches(slider, (0.0, tp_max), interface=ip, profile=profile, grid=grid)
+    flying, onset, end = tr.flying, tr.onset, tr.end
     out["flying"] = _branch_record(flying)
-    folds = [b for b in flying.boundaries if b.stable_before and not b.stable_after]
-    onset = folds[0] if folds else None
     out["onset"] = None if onset is None else {"tp_nm": onset.tp_nm, "min_spacing_nm": onset.min_spacing_nm,
                                                 "kind": onset.kind}
-    end = None
-    if onset is not None:
-        tp_jump = onset.tp_nm + 0.02
-        jump = jump_to_contact(slider, onset.point, ip, profile, tp_jump, grid)
-        if jump is not None:
-            out["jump"] = {"tp_nm": tp_jump, "from_min_spacing_nm": onset.min_spacing_nm,
-                           "to_min_spacing_nm": jump.min_spacing_nm}
-            up = sweep_protrusion(slider, (tp_jump, tp_max), interface=ip, profile=profile, start=jump, grid=grid)
-            down = sweep_protrusion(slider, (tp_jump, 0.0), interface=ip, profile=profile, start=jump, grid=grid,
-                                    max_boundaries=1)
-            out["contact_up"] = _branch_record(up)
-            out["contact_down"] = _branch_record(down)
-            lost = [b for b in down.boundaries if b.stable_before and not b.stable_after]
-            if lost:
-                end = lost[0]
-                out["end"] = {"tp_nm": end.tp_nm, "min_spacing_nm": end.min_spacing_nm, "kind": end.kind}
-        else:
-            out["jump"] = None
-    out.setdefault("end", None)
+    out["jump"] = tr.jump
+    for key in ("contact_up", "contact_down"):
+        if getattr(tr, key) is not None:
+            out[key] = _branch_record(getattr(tr, key))
+    if end is not None:
+        out["end"] = {"tp_nm": end.tp_nm, "min_spacing_nm": end.min_spacing_nm, "kind": end.kind}
     if name == "t1.0_B" and onset is not None:
         out["disturbance"] = _disturbances(slider, ip, profile, flying, onset, end)
     out["seconds"] = time.perf_counter() - t0
