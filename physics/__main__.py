@@ -84,6 +84,23 @@ def _cmd_study(args) -> int:
     return 0
 
 
+def _cmd_dataset(args) -> int:
+    from .dataset import DesignSpace, generate, read_dataset
+
+    space = DesignSpace.load(args.space)
+    out = Path(args.out) if args.out else Path("datasets") / space.name
+    generate(space, out, workers=args.workers, limit=args.limit)
+    if (out / "points.parquet").exists():
+        pts, bds, _ = read_dataset(out)
+        n_fail = int((~pts["converged"]).sum())
+        print(f"{out}: {len(pts['design_id'])} records from {len(set(pts['design_id']))} designs, "
+              f"{len(set(pts['branch_id']))} branches, {len(bds['tp_nm'])} stability boundaries, "
+              f"{n_fail} failed records")
+    else:
+        print(f"{out}: partial dataset (run the same command again to finish)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m physics", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -107,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--nx", type=int, default=None, help="grid nodes along the length (quick looks)")
     st.add_argument("--ny", type=int, default=None, help="grid nodes across the width")
     st.set_defaults(func=_cmd_study)
+    ds = sub.add_parser("dataset", help="generate (or resume) a dataset of labeled equilibria over a design space")
+    ds.add_argument("space", help="design-space file (YAML or JSON), e.g. datasets/femto-small.yaml")
+    ds.add_argument("--out", default=None, help="output folder (default datasets/<space name>)")
+    ds.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPUs)")
+    ds.add_argument("--limit", type=int, default=None, help="stop after this many new designs")
+    ds.set_defaults(func=_cmd_dataset)
     return ap
 
 

@@ -26,12 +26,11 @@ Public API: :func:`read_rail`, :func:`read_run` (dataclasses :class:`CMLRail`,
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -409,7 +408,7 @@ class CMLRun:
 # ---------------------------------------------------------------------------------------
 # Fortran list-directed records
 
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eEdDqQ]([+-]?\d+)|([+-]\d+))?")
+_NUMBER = re.compile(r"(?P<m>[+-]?(?:\d+\.?\d*|\.\d+))(?:[eEdDqQ](?P<e>[+-]?\d+)|(?P<s>[+-]\d+))?")
 _INTEGER = re.compile(r"[+-]?\d+")
 _SEPARATOR = re.compile(r"[ \t]*,[ \t]*|[ \t]+")
 _REPEAT = re.compile(r"(\d+)\*(.*)")
@@ -419,11 +418,14 @@ def _real(token: str) -> float | None:
     m = _NUMBER.fullmatch(token)
     if not m:
         return None
-    mantissa = token[: m.start(1) - 1] if m.group(1) is not None else (
-        token[: m.start(2)] if m.group(2) is not None else token)
-    exponent = m.group(1) if m.group(1) is not None else m.group(2)
-    value = float(mantissa + (f"e{exponent}" if exponent is not None else ""))
+    exponent = m["e"] or m["s"]  # Fortran also reads "1.0-5" as 1.0e-5
+    value = float(m["m"] + (f"e{exponent}" if exponent else ""))
     return value if math.isfinite(value) else None
+
+
+def _split_blanks(text: str) -> list[str]:
+    """Words separated by spaces and tabs (CML's ``Split`` of the additional block)."""
+    return [w for w in re.split(r"[ \t]+", text) if w]
 
 
 def _words(text: str, width: int) -> int:
@@ -610,8 +612,6 @@ def read_rail(path) -> CMLRail:
     folder = Path(path).parent
     user_geom = tuple(sorted(p.name for p in folder.iterdir() if p.name.lower() == "usergeom01.dat")) \
         if folder.is_dir() else ()
-    for msg in messages:
-        warnings.warn(f"{rec.path}: {msg}", CMLWarning, stacklevel=2)
     return CMLRail(
         length_m=length, width_m=width, thickness_m=thick, rails=tuple(rails), walls=tuple(walls),
         taper_length_m=xt, taper_angle_rad=ht, base_recess_m=rebase, crown_m=crown, camber_m=camber,
@@ -712,8 +712,6 @@ def read_run(path) -> CMLRun:
         else:
             for what in (f"{axis}nt header", f"{axis}nt", f"n{axis}t header", f"n{axis}t"):
                 rec.skip(f"the (unused) {what} line")
-        if axis == "y":
-            pass
         rec.skip(f"the d{axis}r header")
         v[f"d{axis}r"] = tuple(rec.read_list(f"{axis} expansion ratios", f"d{axis}r", ns, "r"))
     rec.skip("the Adaptive Grid banner")
@@ -765,10 +763,8 @@ def read_run(path) -> CMLRun:
     extra = []
     while (nxt := rec.peek()) is not None and "sbl_params" in nxt.lower():
         banner = rec.skip("the SBL_params banner")
-        header = rec.lines[rec.i] if rec.i < len(rec.lines) else ""
-        n_sbl = rec.words("SBL_params")
-        names_sbl = [w for w in header[:250].split(" ") if w]
-        vals = rec.read("SBL_params", names_sbl, "r" * n_sbl)
+        names_sbl = [w for w in rec.skip("the SBL_params header")[:250].split(" ") if w]
+        vals = rec.read("SBL_params", names_sbl, "r" * len(names_sbl))
         extra.append((banner, tuple(zip(names_sbl, vals))))
     v["extra_sections"] = tuple(extra)
 
@@ -786,8 +782,6 @@ def read_run(path) -> CMLRun:
     (v["iwscale"],) = rec.read("iwscale", ["iwscale"], "i")
 
     # the optional "Additional Parameters" block, matched by keyword
-    v.setdefault("use_imf", 0)
-    v.setdefault("bhc_jm6", None)
     pairs = []
     first = rec.peek()
     if first is not None:
@@ -798,7 +792,7 @@ def read_run(path) -> CMLRun:
             rec.skip("a parameter names line")
             line_no = rec.next_line_no
             values_line = rec.skip("the parameter values line")
-            pnames, pvals = names_line.split(), values_line.split()
+            pnames, pvals = _split_blanks(names_line), _split_blanks(values_line)
             if len(pnames) != len(pvals):
                 messages.append(f"line {line_no}: {len(pnames)} parameter names but {len(pvals)} values: "
                                 "CML ignores the rest of the block")
@@ -912,7 +906,8 @@ class _WallEdge:
     bbox: tuple[float, float, float, float]
 
 
-def _wall_edges(k: int, pts: np.ndarray, ids: list[int], walls: Sequence[CMLWall], where: str) -> list[_WallEdge]:
+def _wall_edges(k: int, pts: np.ndarray, ids: list[int], walls: Sequence[CMLWall], length: float,
+                where: str) -> list[_WallEdge]:
     """Wall bands of one rail (Quick4 ``wallprofile``): mitred inner/outer offset lines."""
     n = len(pts)
     ids = [i if i <= len(walls) else 0 for i in ids]
@@ -941,7 +936,7 @@ def _wall_edges(k: int, pts: np.ndarray, ids: list[int], walls: Sequence[CMLWall
         c1, c2 = x1 * y2 - x2 * y1, x2 * y3 - x3 * y2
         coe1, coe2 = math.hypot(a1, b1), math.hypot(a2, b2)
         det = a1 * b2 - a2 * b1
-        if abs(det) < _PARALLEL_TOL * (abs(x2) + abs(y2) + 1e-300) ** 2 or det == 0:
+        if det == 0 or abs(det) < _PARALLEL_TOL * length * length:
             if ids[i - 1] or ids[i]:
                 raise ValueError(f"{where}: rail {k}: the edges at vertex {i + 1} are parallel; CML cannot "
                                  "place a wall there (colinear vertex)")
@@ -998,7 +993,7 @@ class _CMLSurface:
                 value = poly.depth_m
             self.paint.append((pts[:, 0].copy(), pts[:, 1].copy(), value, poly.is_ramp))
             if not poly.is_ramp and poly.depth_m < rail.base_recess_m:
-                self.wall_edges += _wall_edges(k, pts, ids, rail.walls, where)
+                self.wall_edges += _wall_edges(k, pts, ids, rail.walls, L, where)
         # CML applies the walls of the last-listed rail first
         self.wall_edges.sort(key=lambda e: (-e.rail, e.edge))
         touched = {e.rail for e in self.wall_edges}
@@ -1064,7 +1059,9 @@ class _CMLSurface:
         ew = lam * e.s[-1] + (1 - lam) * e.s[0]  # signed distance from the edge, + outward
         cur = d[sub]
         regular = _table(ew, e.s, e.r, cur)
-        # convex corner, beyond the flush band: round the wall about the nearer end vertex
+        # convex corner, beyond the flush band: round the wall about the nearer end vertex.
+        # Past the rounding CML starts from the base recess (then the min rule), so a point
+        # painted deeper than the base there is raised to it; this is Quick4's behaviour.
         rho = np.minimum(np.hypot(qx - w1[0], qy - w1[1]), np.hypot(qx - w2[0], qy - w2[1]))
         corner = _table(rho, e.s - e.s[0], e.r, np.full(cur.shape, float(base)))
         val = np.where(in_flush, regular, corner)
@@ -1131,12 +1128,14 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
             raise ValueError(f"{run.path}: the pivot {pivot} m (centre + offsets) lies outside the slider; "
                              "physics.Slider cannot represent it")
         dropped = run.dropped_features()
-        if dropped or run.messages:
-            warnings.warn(f"{run.path}: not carried by physics.Conditions: {'; '.join(dropped) or 'nothing'}"
-                          + (f"; CML notes: {'; '.join(run.messages)}" if run.messages else ""),
+        if dropped:
+            warnings.warn(f"{run.path}: not carried by physics.Conditions: {'; '.join(dropped)}",
                           CMLWarning, stacklevel=2)
         radius, skew, rpm, _ = run.first_case()
         notes.append(f"disk R = {radius * 1e3:g} mm, skew {skew:g} deg, {rpm:g} rpm")
+    for source, messages in ((rail.path, rail.messages), (run and run.path, run.messages if run else ())):
+        for msg in messages:
+            warnings.warn(f"{source}: CML: {msg}", CMLWarning, stacklevel=2)
     pois = rail.pois_m
     transducer = pois[0] if pois and 0 <= pois[0][0] <= L and 0 <= pois[0][1] <= W else (L, W / 2)
     notes.append("POIs (mm): " + ", ".join(f"({x * 1e3:g}, {y * 1e3:g})" for x, y in pois))
@@ -1303,10 +1302,3 @@ def save_cml(slider: Slider, directory) -> Path:
     write_rail(rail, directory / "rail.dat")
     write_run(run, directory / "run.dat")
     return directory
-
-
-def _replace(obj, **changes):  # small helper for tests and callers building variants
-    return dataclasses.replace(obj, **changes)
-
-
-_ = field  # dataclasses.field is re-exported for callers building CMLRun variants
