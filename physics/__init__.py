@@ -7,6 +7,7 @@ the published study (``study``).
 """
 
 from . import slip
+from .cml import save_cml
 from .continuation import (
     Boundary,
     Branch,
@@ -42,5 +43,5 @@ __all__ = [
     "GridSettings", "InterfaceParams", "PressureField", "PressureResult", "Protrusion", "Region", "Slider",
     "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
     "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure", "sweep_protrusion",
-    "trace_branches",
+    "save_cml", "trace_branches",
 ]

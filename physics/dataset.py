@@ -217,7 +217,10 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     except Exception as exc:  # record the failure, don't lose the design
         points.append(_failure_row(base, int(design["design_id"]) * 8, "flying",
                                    f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
-    return {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0}
+    import resource
+
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # peak of this worker so far
+    return {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
 
 
 def _failure_row(base, bid, kind, message) -> dict:
@@ -283,13 +286,15 @@ def provenance(space: DesignSpace) -> dict:
 
 
 def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = None, executor: Executor | None = None,
-             progress: bool = True, limit: int | None = None) -> Path:
+             progress: bool = True, limit: int | None = None, on_design=None) -> Path:
     """Generate (or resume) the dataset of ``space`` into ``out_dir``; returns the folder.
 
     Designs run in parallel on a local process pool (``workers``, default all CPUs) or on
     any ``concurrent.futures.Executor`` (e.g. ``dask.distributed.Client().get_executor()``).
     Each finished design is written atomically to ``parts/``; rerunning the same command
-    skips those.  ``limit`` stops after that many new designs (for trials)."""
+    skips those.  ``limit`` stops after that many new designs (for trials); ``on_design``
+    is called with each finished design's record (points, boundaries, seconds, worker
+    peak memory)."""
     if not isinstance(space, DesignSpace):
         space = DesignSpace.load(space)
     out = Path(out_dir)
@@ -326,6 +331,8 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
             i = d["design_id"]
             _write_table(rec["boundaries"], "boundaries", parts / f"boundaries-{i:06d}.parquet")
             _write_table(rec["points"], "points", parts / f"points-{i:06d}.parquet")  # written last: done mark
+            if on_design is not None:
+                on_design(rec)
             if bar is not None:
                 bar.update(1)
     finally:

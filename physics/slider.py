@@ -414,10 +414,19 @@ def builtin_sliders() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
 
 
-def load_slider(name_or_path: str | Path = "femto-public") -> Slider:
-    """Load a slider by built-in name (``"femto-public"``) or from a JSON file path."""
-    text = None
+def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | None = None) -> Slider:
+    """Load a slider by built-in name (``"femto-public"``), from a JSON file, or from a CML
+    Air ``rail.dat`` (with its ``run.dat`` as ``run`` for the operating conditions; without
+    it the slider gets default conditions)."""
     path = Path(name_or_path)
+    if path.suffix.lower() == ".dat" or (path.is_dir() and (path / "rail.dat").exists()):
+        from .cml import slider_from_cml
+
+        if not path.exists():
+            raise FileNotFoundError(f"CML rail file {str(path)!r} does not exist")
+        return slider_from_cml(path, run)
+    if run is not None:
+        raise ValueError("run= is for CML rail.dat sliders; a JSON slider carries its own operating block")
     if path.suffix.lower() == ".json" or path.exists():
         if not path.exists():
             raise FileNotFoundError(f"slider file {str(path)!r} does not exist")

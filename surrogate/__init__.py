@@ -1,0 +1,1 @@
+"""Neural surrogate of the physics solver (PyTorch + Lightning)."""

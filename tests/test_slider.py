@@ -120,3 +120,16 @@ def test_grid_has_lines_on_steps_and_features():
     assert np.all(np.diff(x) > 0) and np.all(np.diff(y) > 0)
     with pytest.raises(ValueError, match="nx must be an integer >= 5, got 3"):
         physics.GridSettings(nx=3)
+
+
+def test_load_slider_reads_cml_files(tmp_path):
+    """load_slider on a rail.dat (+ run.dat) written by save_cml: same recess map and
+    conditions as the JSON slider (reference: the JSON femto-public)."""
+    ref = load_slider()
+    folder = physics.save_cml(ref, tmp_path)
+    s = load_slider(folder / "rail.dat", run=folder / "run.dat")
+    X, Y = np.meshgrid(np.linspace(0, ref.length_m, 37) + 1.1e-7, np.linspace(0, ref.width_m, 29) + 0.7e-7)
+    np.testing.assert_allclose(s.recess(X, Y), ref.recess(X, Y), rtol=1e-12, atol=1e-15)
+    assert s.conditions.load_gf == pytest.approx(2.0) and s.conditions.speed_m_s == pytest.approx(15.0)
+    with pytest.raises(ValueError, match="run= is for CML"):
+        load_slider("femto-public", run=folder / "run.dat")

@@ -1,0 +1,54 @@
+"""The LightningDataModule over a dataset: design-level splits and normalization."""
+
+import numpy as np
+import pytest
+
+from physics.dataset import DesignSpace, generate
+from surrogate.data import EquilibriumDataModule, split_designs
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dm")
+    space = DesignSpace(name="dm", parameters={"tp_nm": [0.0, 12.0], "lube_nm": [0.8, 1.2], "steepness": [0.9, 1.1]},
+                        samples=4, grid={"nx": 31, "ny": 25})
+    generate(space, out, workers=2, progress=False)
+    return out
+
+
+def test_split_is_by_design_and_seeded():
+    ids = np.repeat(np.arange(20), 7)
+    a = split_designs(ids, 0.15, 0.15, seed=1)
+    b = split_designs(ids, 0.15, 0.15, seed=1)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    allids = np.concatenate(list(a.values()))
+    assert sorted(allids) == list(range(20)) and len(a["test"]) == 3 and len(a["val"]) == 3
+
+
+def test_datamodule_holds_out_whole_designs_and_normalizes_on_train(small_dataset):
+    dm = EquilibriumDataModule(str(small_dataset), batch_size=16, val_fraction=0.25, test_fraction=0.25)
+    dm.setup("fit")
+    cols, masks = dm.columns, dm.masks
+    train_designs = set(cols["design_id"][masks["train"]])
+    for other in ("val", "test"):
+        held = set(cols["design_id"][masks[other]])
+        assert held and not held & train_designs
+        # whole branches: no branch is split between train and a held-out set
+        assert not set(cols["branch_id"][masks[other]]) & set(cols["branch_id"][masks["train"]])
+    x, y, s = next(iter(dm.train_dataloader()))
+    assert x.shape[1] == len(dm.inputs) and y.shape[1] == len(dm.targets) and set(s.unique().tolist()) <= {0.0, 1.0}
+    # training inputs are standardized with the training statistics
+    X = dm._data["train"].tensors[0].numpy()
+    np.testing.assert_allclose(X.mean(0), 0, atol=1e-5)
+    # the statistics travel in the state dict (Lightning checkpoints it)
+    dm2 = EquilibriumDataModule(str(small_dataset))
+    dm2.load_state_dict(dm.state_dict())
+    dm2.setup("test")
+    assert dm2.normalization == dm.normalization
+    assert np.array_equal(dm2.splits["test"], dm.splits["test"])
+
+
+def test_unknown_column_is_a_clear_error(small_dataset):
+    dm = EquilibriumDataModule(str(small_dataset), inputs=("lube_nm", "no_such"))
+    with pytest.raises(ValueError, match=r"no column\(s\) \['no_such'\]"):
+        dm.setup("fit")
