@@ -34,11 +34,13 @@ import os
 import subprocess
 import time
 import traceback
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ._io import atomic_target, atomic_write_text, run_parallel
 
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
@@ -261,9 +263,8 @@ def _write_table(rows: list[dict], kind: str, path: Path, metadata: dict | None 
     table = pa.table(cols, schema=schema)
     if metadata:
         table = table.replace_schema_metadata({k: json.dumps(v) for k, v in metadata.items()})
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, path)
+    with atomic_target(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
 
 
 def provenance(space: DesignSpace) -> dict:
@@ -306,40 +307,21 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
         if old != json.loads(json.dumps(space.to_dict())):
             raise ValueError(f"{out} holds a dataset of a different design space; use another folder")
     else:
-        tmp = spec.with_name(".space.json.tmp")
-        tmp.write_text(json.dumps(space.to_dict(), indent=1))
-        os.replace(tmp, spec)
+        atomic_write_text(spec, json.dumps(space.to_dict(), indent=1))
     designs = space.designs()
     todo = [d for d in designs if not (parts / f"points-{d['design_id']:06d}.parquet").exists()]
     if limit is not None:
         todo = todo[:limit]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(designs), initial=len(designs) - len(todo), desc=f"dataset {space.name}",
-                   unit="design")
-    own = executor is None and len(todo) > 0
-    ex = executor
-    if own:
-        ex = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
-    try:
-        futs = {ex.submit(trace_design, space.to_dict(), d): d for d in todo}
-        for fut in as_completed(futs):
-            d = futs[fut]
-            rec = fut.result()
-            i = d["design_id"]
-            _write_table(rec["boundaries"], "boundaries", parts / f"boundaries-{i:06d}.parquet")
-            _write_table(rec["points"], "points", parts / f"points-{i:06d}.parquet")  # written last: done mark
-            if on_design is not None:
-                on_design(rec)
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if own:
-            ex.shutdown(cancel_futures=True)
-        if bar is not None:
-            bar.close()
+    def store(job, rec):
+        i = job[1]["design_id"]
+        _write_table(rec["boundaries"], "boundaries", parts / f"boundaries-{i:06d}.parquet")
+        _write_table(rec["points"], "points", parts / f"points-{i:06d}.parquet")  # written last: done mark
+        if on_design is not None:
+            on_design(rec)
+
+    run_parallel(trace_design, [(space.to_dict(), d) for d in todo], store, executor, workers or os.cpu_count(),
+                 progress, desc=f"dataset {space.name}", total=len(designs), done=len(designs) - len(todo))
     if all((parts / f"points-{d['design_id']:06d}.parquet").exists() for d in designs):
         consolidate(out, space)
     return out
@@ -357,9 +339,8 @@ def consolidate(out_dir, space: DesignSpace) -> None:
         tables = [pq.read_table(f) for f in files]
         table = pa.concat_tables(tables) if tables else _schema(kind).empty_table()
         table = table.replace_schema_metadata(meta)
-        tmp = out / f".{kind}.parquet.tmp"
-        pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, out / f"{kind}.parquet")
+        with atomic_target(out / f"{kind}.parquet") as tmp:
+            pq.write_table(table, tmp, compression="zstd")
 
 
 def read_dataset(path) -> tuple[dict, dict, dict]:

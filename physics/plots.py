@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import save_figure
+
 
 def _mpl():
     import matplotlib
@@ -40,7 +42,7 @@ def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     paths.append(out_dir / "pressure.png")
-    _save(fig, paths[-1])
+    save_figure(fig, paths[-1])
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7.5, 5))
@@ -55,14 +57,6 @@ def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     paths.append(out_dir / "spacing.png")
-    _save(fig, paths[-1])
+    save_figure(fig, paths[-1])
     plt.close(fig)
     return paths
-
-
-def _save(fig, path: Path) -> None:
-    """Write atomically: a temporary file in the same folder, then rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=130)
-    tmp.replace(path)

@@ -17,14 +17,14 @@ resumes without recomputing finished cases.  ``make_figures`` draws Figs. 4-12.
 from __future__ import annotations
 
 import json
-import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_write_text, run_parallel, save_figure
 from .continuation import trace_branches
 from .equilibrium import NM
 from .interface import InterfaceParams, interface_pressures
@@ -114,9 +114,7 @@ def _grid_key(grid) -> list[int]:
 
 
 def _write_json(path: Path, data) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(data, indent=1))
 
 
 def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, workers: int | None = None,
@@ -140,30 +138,12 @@ def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, 
                 results[n] = rec
                 continue
         todo.append(n)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    def store(job, rec):
+        _write_json(case_dir / f"{job[0]}.json", rec)
+        results[job[0]] = rec
 
-        bar = tqdm(total=len(names), initial=len(names) - len(todo), desc="study cases", unit="case")
-    if todo:
-        own = executor is None
-        ex = executor or ProcessPoolExecutor(max_workers=workers or min(len(todo), os.cpu_count() or 1))
-        try:
-            futs = {ex.submit(run_case, n, slider_name, tp_max, grid): n for n in todo}
-            from concurrent.futures import as_completed
-
-            for fut in as_completed(futs):
-                n = futs[fut]
-                rec = fut.result()
-                _write_json(case_dir / f"{n}.json", rec)
-                results[n] = rec
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            if own:
-                ex.shutdown(cancel_futures=True)
-    if bar is not None:
-        bar.close()
+    run_parallel(run_case, [(n, slider_name, tp_max, grid) for n in todo], store, executor, workers, progress,
+                 desc="study cases", total=len(names), done=len(names) - len(todo))
     summary = summarize(results, slider_name)
     _write_json(out_dir / "study.json", summary)
     make_figures(results, out_dir, slider_name)
@@ -193,12 +173,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _save(fig, path: Path):
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=130)
-    os.replace(tmp, path)
 
 
 def _pieces(rec):
@@ -242,7 +216,7 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
     def finish(fig, name):
         fig.tight_layout()
         p = out_dir / name
-        _save(fig, p)
+        save_figure(fig, p)
         plt.close(fig)
         paths.append(p)
 

@@ -1,0 +1,61 @@
+"""Small shared helpers: atomic file writes and a progress-reporting parallel map."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from pathlib import Path
+
+
+@contextmanager
+def atomic_target(path):
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``, so a
+    reader (or a resumed run) never sees a half-written file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_text(path, text: str) -> None:
+    with atomic_target(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def save_figure(fig, path) -> None:
+    """``fig.savefig`` atomically (format from the suffix: PNG, PDF, ...)."""
+    with atomic_target(path) as tmp:
+        fig.savefig(tmp, dpi=130)
+
+
+def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, executor: Executor | None = None,
+                 workers: int | None = None, progress: bool = True, desc: str = "", total: int | None = None,
+                 done: int = 0) -> None:
+    """Run ``fn(*job)`` for every job on ``executor`` (default: a local process pool of
+    ``workers``) and call ``on_result(job, result)`` in this process as each one finishes,
+    with a progress bar over ``total`` (``done`` of them finished before)."""
+    jobs = list(jobs)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total if total is not None else len(jobs), initial=done, desc=desc, unit="job")
+    own = executor is None and bool(jobs)
+    ex = ProcessPoolExecutor(max_workers=workers or min(len(jobs), os.cpu_count() or 1)) if own else executor
+    try:
+        futs = {ex.submit(fn, *job): job for job in jobs}
+        for fut in as_completed(futs):
+            on_result(futs[fut], fut.result())
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if own:
+            ex.shutdown(cancel_futures=True)
+        if bar is not None:
+            bar.close()
