@@ -33,7 +33,7 @@ def equilibrium_record(eq) -> dict:
 def _cmd_solve(args) -> int:
     from . import GridSettings, load_slider, solve_equilibrium
 
-    slider = load_slider(args.slider)
+    slider = load_slider(args.slider, run=args.run)
     conditions = slider.conditions
     if args.load_gf is not None:
         conditions = conditions.with_load_gf(args.load_gf)
@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("solve", help="equilibrium flying attitude of a slider")
     s.add_argument("slider", nargs="?", default="femto-public",
-                   help="built-in slider name or JSON slider file (default femto-public)")
+                   help="built-in slider name, JSON slider file or CML rail.dat (default femto-public)")
+    s.add_argument("--run", default=None, help="CML run.dat with the operating conditions of a rail.dat slider")
     s.add_argument("--load-gf", type=float, default=None, help="suspension load (gf); default: the slider's")
     s.add_argument("--speed-m-s", type=float, default=None, help="disk speed (m/s); default: the slider's")
     s.add_argument("--slip", choices=["fk", "first_order", "continuum"], default=None)
