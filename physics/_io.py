@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -34,6 +35,17 @@ def save_figure(fig, path) -> None:
         fig.savefig(tmp, dpi=130)
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _restore(saved: dict) -> None:
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, executor: Executor | None = None,
                  workers: int | None = None, progress: bool = True, desc: str = "", total: int | None = None,
                  done: int = 0) -> None:
@@ -47,14 +59,24 @@ def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, execu
 
         bar = tqdm(total=total if total is not None else len(jobs), initial=done, desc=desc, unit="job")
     own = executor is None and bool(jobs)
-    ex = ProcessPoolExecutor(max_workers=workers or min(len(jobs), os.cpu_count() or 1)) if own else executor
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    if own:
+        # one BLAS thread per worker: the sparse solves oversubscribe the cores otherwise
+        # (measured: 2 workers ran slower than 1); fresh interpreters pick the setting up
+        os.environ.update({k: "1" for k in _THREAD_VARS})
+        ex = ProcessPoolExecutor(max_workers=workers or min(len(jobs), os.cpu_count() or 1),
+                                 mp_context=multiprocessing.get_context("spawn"))
+    else:
+        ex = executor
     try:
         futs = {ex.submit(fn, *job): job for job in jobs}
+        _restore(saved)
         for fut in as_completed(futs):
             on_result(futs[fut], fut.result())
             if bar is not None:
                 bar.update(1)
     finally:
+        _restore(saved)
         if own:
             ex.shutdown(cancel_futures=True)
         if bar is not None:

@@ -81,7 +81,7 @@ def get_model(slider, conditions=None, grid=None, profile="B") -> ReynoldsModel:
     if slider.protrusion is not None or callable(profile):
         shape = slider.protrusion_map(profile)
     model = ReynoldsModel(slider, conditions, grid, protrusion=shape)
-    if len(_MODEL_CACHE) > 16:
+    if len(_MODEL_CACHE) >= 4:  # bounded: a dataset worker meets a new design every few seconds
         _MODEL_CACHE.pop(next(iter(_MODEL_CACHE)))
     _MODEL_CACHE[key] = (slider, model)
     return model
