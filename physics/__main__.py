@@ -101,6 +101,30 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
+def _cmd_convert(args) -> int:
+    from . import load_slider, save_cml
+
+    src, dst = Path(args.source), Path(args.dest)
+    if src.suffix.lower() == ".dat" or src.is_dir():
+        from .cml import regions_slider_from_cml
+
+        slider = regions_slider_from_cml(src, args.run)
+        if dst.suffix.lower() != ".json":
+            raise ValueError(f"converting a CML slider writes JSON: give a .json destination, got {str(dst)!r}")
+        from ._io import atomic_write_text
+
+        atomic_write_text(dst, json.dumps(slider.to_json_dict(), indent=2))
+        print(f"wrote {dst}")
+    else:
+        slider = load_slider(src)
+        if slider.protrusion is not None:
+            print("note: CML files carry no thermal protrusion; the protrusion block is not written",
+                  file=sys.stderr)
+        folder = save_cml(slider, dst)
+        print(f"wrote {folder / 'rail.dat'} and {folder / 'run.dat'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m physics", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -115,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--nx", type=int, default=None, help="grid nodes along the length")
     s.add_argument("--ny", type=int, default=None, help="grid nodes across the width")
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    s.add_argument("--plot", metavar="DIR", default=None, help="save pressure and spacing maps (PNG) here")
+    s.add_argument("--plot", metavar="DIR", default=None, help="save recess, pressure and spacing maps (PNG) here")
     s.set_defaults(func=_cmd_solve)
     st = sub.add_parser("study", help="reproduce the lubricant-contact stability study (Figs. 4-12)")
     st.add_argument("--out", default="study", help="output folder (resumes from its cases/)")
@@ -131,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPUs)")
     ds.add_argument("--limit", type=int, default=None, help="stop after this many new designs")
     ds.set_defaults(func=_cmd_dataset)
+    cv = sub.add_parser("convert", help="convert a slider between the JSON and the CML Air (rail.dat/run.dat) forms")
+    cv.add_argument("source", help="JSON slider (or built-in name), or CML rail.dat / folder")
+    cv.add_argument("dest", help="folder for rail.dat + run.dat, or a .json file")
+    cv.add_argument("--run", default=None, help="CML run.dat to go with a rail.dat source")
+    cv.set_defaults(func=_cmd_convert)
     return ap
 
 

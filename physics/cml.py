@@ -398,7 +398,8 @@ class CMLRun:
                 speed_m_s=self.disk_speed_m_s, skew_deg=-skew if skew else 0.0, ambient_pressure_pa=p0,
                 mean_free_path_m=lam, viscosity_pa_s=mu, load_n=self.load_kg * 1e3 * GF,
                 pitch_static_torque_nm=self.pitch_torque_unm * 1e-6,
-                roll_static_torque_nm=self.roll_torque_unm * 1e-6, slip=self.slip_model())
+                roll_static_torque_nm=self.roll_torque_unm * 1e-6, slip=self.slip_model(),
+                disk_radius_m=radius)
         except NotImplementedError:
             raise
         except ValueError as exc:
@@ -1302,3 +1303,33 @@ def save_cml(slider: Slider, directory) -> Path:
     write_rail(rail, directory / "rail.dat")
     write_run(run, directory / "run.dat")
     return directory
+
+
+def regions_slider_from_cml(rail_path, run_path=None) -> Slider:
+    """The CML slider as a *region* slider (the JSON form), for ``python -m physics convert``.
+
+    Only flat rails over a base recess translate into regions exactly; ramp rails, wall
+    profiles, taper, crown, camber, twist and user geometry do not, and raise
+    ``ValueError`` naming them (use :func:`slider_from_cml`, which honours them all)."""
+    from .slider import Region
+
+    slider, rail, _ = read_cml(rail_path, run_path)
+    bad = []
+    if any(r.is_ramp for r in rail.rails):
+        bad.append("ramp rails")
+    if rail.walls and any(i and i <= len(rail.walls) for r in rail.rails for i in r.wall_indices):
+        bad.append("wall profiles")
+    for name, v in (("taper", rail.taper_depth_m), ("crown", rail.crown_m), ("camber", rail.camber_m),
+                    ("twist", rail.twist_m)):
+        if v:
+            bad.append(name)
+    if rail.user_geometry_files:
+        bad.append("user geometry files")
+    if bad:
+        raise ValueError(f"{rail.path or 'rail.dat'}: cannot be written as JSON regions: it has {', '.join(bad)}")
+    regions = tuple(Region(name=f"rail {k + 1}", recess_m=r.depth_m, polygon=tuple(r.vertices_m))
+                    for k, r in enumerate(rail.rails))
+    return Slider(name=slider.name, length_m=slider.length_m, width_m=slider.width_m,
+                  thickness_m=slider.thickness_m, base_recess_m=rail.base_recess_m, regions=regions,
+                  transducer_m=slider.transducer_m, pivot_m=slider.pivot_m, conditions=slider.conditions,
+                  description=f"converted from {rail.path or 'rail.dat'}")

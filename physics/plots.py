@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import save_figure
+from .reynolds import H_REF
 
 
 def _mpl():
@@ -19,8 +20,9 @@ def _mpl():
 
 
 def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
-    """Save ``pressure.png`` (gauge pressure map, ambient-relative) and ``spacing.png``
-    (local spacing, log colour scale, with the transducer marked) into ``out_dir``."""
+    """Save ``pressure.png`` (gauge pressure map, ambient-relative), ``recess.png`` (the
+    slider's recess map as the solver sees it: check an imported slider at a glance) and
+    ``spacing.png`` (local spacing, log colour scale) into ``out_dir``."""
     plt = _mpl()
     from matplotlib.colors import LogNorm
 
@@ -42,6 +44,21 @@ def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     paths.append(out_dir / "pressure.png")
+    save_figure(fig, paths[-1])
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    rec = eq._model.node_h0.reshape(eq._model.shape) * H_REF * 1e9
+    im = ax.pcolormesh(xm, ym, rec.T, cmap="cividis_r", shading="nearest")
+    fig.colorbar(im, ax=ax, label="recess below the ABS plane (nm)")
+    ax.plot(tx, ty, "r+", ms=10, label="transducer")
+    px, py = (v * 1e3 for v in eq._model.slider.pivot_m)
+    ax.plot(px, py, "wx", ms=8, label="pivot")
+    ax.set(xlabel="x (mm), leading edge at 0", ylabel="y (mm)", aspect="equal",
+           title=f"{title} recess map ({len(f.x_m)} x {len(f.y_m)} grid)")
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    paths.append(out_dir / "recess.png")
     save_figure(fig, paths[-1])
     plt.close(fig)
 

@@ -86,9 +86,9 @@ class InterfaceForces:
         self.arm_pitch = xp - q.x_m
         self.arm_roll = yp - q.y_m
         self.thickness = model.slider.thickness_m
-        ux, uy = model.conditions.velocity_m_s
+        ux, uy = model.conditions.velocity_field(q.x_m, q.y_m, model.L, model.B)
         speed = np.hypot(ux, uy)
-        self.direction = (ux / speed, uy / speed)
+        self.direction = (ux / speed, uy / speed)  # local disk motion at each point
 
     def pressures(self, v: np.ndarray, derivative: bool = False):
         return self.table.evaluate(self.quad.spacing(v), derivative=derivative)
@@ -102,15 +102,16 @@ class InterfaceForces:
         net = vals["contact"] - adh  # N/m^2, positive pushes the slider away from the disk
         dnet = ders["contact"] - dadh
         contact = float(w @ vals["contact"])
-        dcontact = (w * ders["contact"]) @ q.c
         mu, T = self.params.friction, self.thickness
-        fx, fy = mu * contact * self.direction[0], mu * contact * self.direction[1]
+        ex, ey = self.direction
+        wc, dwc = w * vals["contact"], w * ders["contact"]
+        fx, fy = mu * float(wc @ ex), mu * float(wc @ ey)  # friction along the local disk motion
         g = np.array([w @ net,
                       (w * self.arm_pitch) @ net - T * fx,
                       (w * self.arm_roll) @ net - T * fy])
         g_v = np.stack([(w * dnet) @ q.c,
-                        (w * self.arm_pitch * dnet) @ q.c - T * mu * self.direction[0] * dcontact,
-                        (w * self.arm_roll * dnet) @ q.c - T * mu * self.direction[1] * dcontact])
+                        (w * self.arm_pitch * dnet) @ q.c - T * mu * ((dwc * ex) @ q.c),
+                        (w * self.arm_roll * dnet) @ q.c - T * mu * ((dwc * ey) @ q.c)])
         info = {k: float(w @ vals[k]) for k in ("adhesion_noncontact", "adhesion_lube", "adhesion_solid")}
         info["adhesion"] = float(w @ adh)
         info["contact"] = contact

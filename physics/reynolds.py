@@ -107,9 +107,7 @@ class ReynoldsModel:
         nx, ny = len(self.x), len(self.y)
         self.shape = (nx, ny)
         self.pa = c.ambient_pressure_pa
-        ux, uy = c.velocity_m_s
-        lam_scale = 6 * c.viscosity_pa_s * L / (self.pa * H_REF**2)
-        self.lam = (lam_scale * ux, lam_scale * uy)
+        self.lam_scale = 6 * c.viscosity_pa_s * L / (self.pa * H_REF**2)  # bearing number per m/s
         self.D0 = SQRT_PI / 2 * H_REF / c.mean_free_path_m
         self.slip = c.slip
         self.protrusion = protrusion
@@ -138,7 +136,8 @@ class ReynoldsModel:
         self.seg_delta, self.seg_len = delta, length
         self.seg_xy = (seg_x, seg_y)
         self.seg_h0, self.seg_c = self._spacing_coefficients(seg_x, seg_y, rec)
-        self.seg_lam = np.where(self.seg_dir_x, self.lam[0], self.lam[1])
+        su, sv = c.velocity_field(seg_x, seg_y, L, B)  # local disk velocity (rotating disk)
+        self.seg_lam = self.lam_scale * np.where(self.seg_dir_x, su, sv)
 
         # node recess: the shallowest adjacent cell (closure of the raised region), so the
         # minimum spacing over the slider is found on the nodes of step edges
@@ -213,6 +212,7 @@ class ReynoldsModel:
         self.cell_area = (DX * DY).ravel()
         self.cell_dx, self.cell_dy = DX.ravel(), DY.ravel()
         self.cell_h0, self.cell_c = self._spacing_coefficients(XC.ravel(), YC.ravel(), cell_recess.ravel())
+        self.cell_u, self.cell_v = self.conditions.velocity_field(XC.ravel(), YC.ravel(), self.L, self.B)
 
     # ----------------------------------------------------------------------------------
     def full_pressure(self, p_int: np.ndarray) -> np.ndarray:
@@ -283,7 +283,7 @@ class ReynoldsModel:
         Hc, dH = self.air_spacing(h)
         hm = Hc * H_REF
         lam_m = c.mean_free_path_m / np.maximum(Pc, 1e-6)
-        ux, uy = c.velocity_m_s
+        ux, uy = self.cell_u, self.cell_v
         mu = c.viscosity_pa_s
         pa = self.pa
         gx = pa * (Pn[:, 1] + Pn[:, 3] - Pn[:, 0] - Pn[:, 2]) / (2 * self.cell_dx)

@@ -41,8 +41,11 @@ def _finite(name: str, value: float) -> None:
 class Conditions:
     """Operating conditions (SI).
 
-    ``speed_m_s`` is the disk speed under the slider; with ``skew_deg`` != 0 the disk
-    velocity is (U cos skew, U sin skew).  Static torques (N m) are applied about the
+    ``speed_m_s`` is the disk speed under the slider's geometric centre; with ``skew_deg``
+    != 0 the disk velocity there is (U cos skew, U sin skew).  By default the disk moves
+    uniformly under the slider; with ``disk_radius_m`` (the radius of the slider centre) it
+    rotates, and the local velocity varies over the slider (:meth:`velocity_field`), as in
+    CML Air.  Static torques (N m) are applied about the
     pivot in the sense that increases pitch and roll.  ``slip`` is one of ``"fk"``
     (Fukui–Kaneko, default), ``"first_order"`` or ``"continuum"``.
     """
@@ -56,6 +59,7 @@ class Conditions:
     pitch_static_torque_nm: float = 0.0
     roll_static_torque_nm: float = 0.0
     slip: str = "fk"
+    disk_radius_m: float | None = None
 
     def __post_init__(self):
         _positive("speed_m_s", self.speed_m_s)
@@ -69,6 +73,8 @@ class Conditions:
         _finite("pitch_static_torque_nm", self.pitch_static_torque_nm)
         _finite("roll_static_torque_nm", self.roll_static_torque_nm)
         check_model(self.slip)
+        if self.disk_radius_m is not None:
+            _positive("disk_radius_m", self.disk_radius_m)
 
     @property
     def load_gf(self) -> float:
@@ -80,8 +86,31 @@ class Conditions:
 
     @property
     def velocity_m_s(self) -> tuple[float, float]:
+        """Disk velocity (U, V) at the slider's geometric centre (m/s)."""
         s = math.radians(self.skew_deg)
         return self.speed_m_s * math.cos(s), self.speed_m_s * math.sin(s)
+
+    @property
+    def rpm(self) -> float | None:
+        if self.disk_radius_m is None:
+            return None
+        return self.speed_m_s / self.disk_radius_m * 60 / (2 * math.pi)
+
+    def velocity_field(self, x_m, y_m, length_m: float, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Disk velocity (U, V) (m/s) at slider points (x_m, y_m).
+
+        Uniform (``velocity_m_s``) by default.  With ``disk_radius_m`` (the radius of the
+        slider's geometric centre) the disk is a rigid rotation at
+        Omega = speed / radius about its centre, placed as in CML Air so that the centre
+        velocity is ``velocity_m_s``: U = Omega (R cos skew + dy), V = Omega (R sin skew - dx),
+        dx, dy measured from the geometric centre (the y = B side runs faster: outer side)."""
+        x = np.asarray(x_m, float)
+        y = np.asarray(y_m, float)
+        u0, v0 = self.velocity_m_s
+        if self.disk_radius_m is None:
+            return np.full(np.broadcast(x, y).shape, u0), np.full(np.broadcast(x, y).shape, v0)
+        om = self.speed_m_s / self.disk_radius_m
+        return u0 + om * (y - width_m / 2), v0 - om * (x - length_m / 2)
 
 
 @dataclass(frozen=True)
@@ -246,6 +275,7 @@ class Slider:
                 "pitch_static_torque_uNm": c.pitch_static_torque_nm * 1e6,
                 "roll_static_torque_uNm": c.roll_static_torque_nm * 1e6,
                 "slip": c.slip,
+                **({"disk_radius_mm": c.disk_radius_m * 1e3} if c.disk_radius_m is not None else {}),
             },
         }
         if self.protrusion is not None:
@@ -382,6 +412,8 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
             roll_static_torque_nm=rd.get(op, "roll_static_torque_uNm", "operating", required=False,
                                          default=0.0) * 1e-6,
             slip=rd.get(op, "slip", "operating", kind=str, required=False, default="fk"),
+            disk_radius_m=(None if "disk_radius_mm" not in op
+                           else rd.get(op, "disk_radius_mm", "operating") * mm),
         )
     except SliderFormatError:
         raise

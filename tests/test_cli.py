@@ -1,10 +1,15 @@
 """The ``python -m physics`` command line."""
 
+import dataclasses
 import json
 import subprocess
 import sys
 
+import numpy as np
+
+import physics
 from physics.__main__ import main
+from physics.cml import read_rail, write_rail
 
 
 def test_solve_json_and_plots(tmp_path, capsys):
@@ -13,7 +18,7 @@ def test_solve_json_and_plots(tmp_path, capsys):
     assert rc == 0 and out["converged"] and out["load_gf"] == 2.5
     assert len(out["stiffness"]) == 3 and out["stable"] is True
     assert set(out["forces"]) >= {"air_bearing", "air_shear_x", "load"}
-    for name in ("pressure.png", "spacing.png"):
+    for name in ("pressure.png", "spacing.png", "recess.png"):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
@@ -29,3 +34,26 @@ def test_bad_slider_is_a_clear_error():
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "unknown slider 'no-such-slider'" in proc.stderr
+
+
+def test_convert_json_to_cml_and_back(tmp_path, capsys):
+    """JSON -> CML -> JSON keeps the recess map, pivot and conditions (the protrusion,
+    which CML files cannot carry, is dropped with a note)."""
+    assert main(["convert", "femto-public", str(tmp_path / "cml")]) == 0
+    assert "no thermal protrusion" in capsys.readouterr().err
+    back = tmp_path / "back.json"
+    assert main(["convert", str(tmp_path / "cml" / "rail.dat"), str(back), "--run",
+                 str(tmp_path / "cml" / "run.dat")]) == 0
+    a, b = physics.load_slider(), physics.load_slider(back)
+    X, Y = np.meshgrid(np.linspace(0, a.length_m, 41) + 1.3e-7, np.linspace(0, a.width_m, 33) + 0.9e-7)
+    np.testing.assert_allclose(b.recess(X, Y), a.recess(X, Y), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b.pivot_m, a.pivot_m, rtol=1e-12)
+    assert b.conditions.load_gf == a.conditions.load_gf and b.conditions.speed_m_s == a.conditions.speed_m_s
+
+
+def test_convert_refuses_what_regions_cannot_hold(tmp_path, capsys):
+    folder = physics.save_cml(physics.load_slider(), tmp_path / "c")
+    rail = read_rail(folder / "rail.dat")
+    write_rail(dataclasses.replace(rail, crown_m=10e-9), folder / "rail.dat")
+    assert main(["convert", str(folder / "rail.dat"), str(tmp_path / "x.json")]) == 2
+    assert "cannot be written as JSON regions: it has crown" in capsys.readouterr().err

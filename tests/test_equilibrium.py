@@ -110,3 +110,31 @@ def test_slip_model_changes_flying_height(eq0):
     # without slip less gas leaks by Poiseuille flow, the film carries more load at the
     # same spacing, so the slider flies higher
     assert cont.fh_transducer_nm > eq0.fh_transducer_nm
+
+
+def test_rotating_disk_velocity_field_matches_cml_formula():
+    """CML Air (cml-format §4): U = Omega (R cos s + dy), V = -Omega (R sin s + dx) with
+    CML's skew s = -skew_deg, about the geometric centre."""
+    R, skew = 0.02, 7.0
+    cond = dataclasses.replace(FEMTO.conditions, disk_radius_m=R, skew_deg=skew, speed_m_s=20.0)
+    L, B = FEMTO.length_m, FEMTO.width_m
+    x, y = np.array([0.0, L, 0.3e-3]), np.array([0.0, B, 0.6e-3])
+    U, V = cond.velocity_field(x, y, L, B)
+    om, s = 20.0 / R, np.radians(-skew)
+    np.testing.assert_allclose(U, om * (R * np.cos(s) + (y - B / 2)), rtol=1e-12)
+    np.testing.assert_allclose(V, -om * (R * np.sin(s) + (x - L / 2)), rtol=1e-12)
+    assert cond.rpm == pytest.approx(20.0 / R * 60 / (2 * np.pi))
+
+
+def test_rotating_disk_rolls_the_slider_toward_its_inner_side(eq0):
+    """A finite disk radius makes the outer (y = B) side faster: more lift there, the
+    slider rolls to negative roll, more so at a smaller radius; a huge radius recovers the
+    uniform-speed solution (reference: the uniform solve)."""
+    rolls = []
+    for R in (1e3, 0.03, 0.015):
+        eq = physics.solve_equilibrium(FEMTO, dataclasses.replace(FEMTO.conditions, disk_radius_m=R))
+        assert eq.converged, eq.message
+        rolls.append(eq.roll_urad)
+        if R == 1e3:
+            assert eq.fh_transducer_nm == pytest.approx(eq0.fh_transducer_nm, abs=1e-4)
+    assert abs(rolls[0]) < 1e-3 and rolls[1] < 0 and rolls[2] < rolls[1]

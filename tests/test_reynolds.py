@@ -98,10 +98,10 @@ def test_bernoulli_function():
 @pytest.mark.parametrize("slip", ["fk", "first_order", "continuum"])
 def test_jacobian_matches_finite_differences(slip):
     """Analytic dR/dP, dR/dv, shear and force-balance Jacobians vs central differences,
-    at a state with a protrusion pressed to the air floor and a skewed disk (both flux
-    directions convective)."""
+    at a state with a protrusion pressed to the air floor and a skewed, rotating disk (both
+    flux directions convective, velocities varying over the slider)."""
     s = physics.load_slider()
-    cond = dataclasses.replace(s.conditions, slip=slip, skew_deg=8.0)
+    cond = dataclasses.replace(s.conditions, slip=slip, skew_deg=8.0, disk_radius_m=0.02)
     m = get_model(s, cond, physics.GridSettings(nx=25, ny=21))
     v = np.array([8e-9, 60e-6, 2e-6, 8.5e-9])
     assert m.node_spacing(v).min() < 0.5e-9  # floor active
