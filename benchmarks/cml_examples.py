@@ -25,7 +25,8 @@ def main():
     root = os.environ.get("HDI_CML_EXAMPLES")
     if not root:
         sys.exit("set HDI_CML_EXAMPLES to a folder of CML example sliders (each with rail.dat, run.dat)")
-    print("| slider | POI flying heights (nm) | pitch (µrad) | roll (µrad) | Newton it. / factorizations | time | kept aside |")
+    print("| slider | POI flying heights (nm) | pitch (µrad) | roll (µrad) | Newton it. / factorizations | time "
+          "| kept aside |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for folder in sorted(p for p in Path(root).iterdir() if (p / "rail.dat").exists()):
         with warnings.catch_warnings(record=True) as caught:

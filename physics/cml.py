@@ -1271,9 +1271,10 @@ def save_cml(slider: Slider, directory) -> Path:
 
     Regions become flat rails (istep 1, no walls) in painting order, with the base recess,
     no taper, crown, camber or twist.  POIs: the transducer, then the trailing-edge centre
-    and the two trailing corners (CML reads at least 4).  The disk: radius
-    ``SAVE_DISK_RADIUS_M`` (10 m) with the rpm that gives the slider's speed there (the
-    velocity then varies by ~1e-5 across the slider) and CML skew = -skew_deg (see
+    and the two trailing corners (CML reads at least 4).  The disk: the conditions'
+    ``disk_radius_m``, or for a uniform-speed slider ``SAVE_DISK_RADIUS_M`` (10 m), with
+    the rpm that gives the slider's speed there (at 10 m the velocity varies by ~1e-5
+    across the slider) and CML skew = -skew_deg (see
     :meth:`CMLRun.conditions`); the file's own air (``standard_air 0``), load in kg-force
     (gf / 1000), pivot offsets from the centre, static torques in µN m.  Returns the folder.
     """
@@ -1284,6 +1285,8 @@ def save_cml(slider: Slider, directory) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     L, W = slider.length_m, slider.width_m
     c = slider.conditions
+    # a rotating-disk slider keeps its radius; a uniform-speed one goes far out on the disk
+    radius = c.disk_radius_m if c.disk_radius_m is not None else SAVE_DISK_RADIUS_M
     pois = [slider.transducer_m, (L, W / 2), (L, 0.0), (L, W)]
     rail = CMLRail(
         length_m=L, width_m=W, thickness_m=slider.thickness_m, base_recess_m=slider.base_recess_m,
@@ -1294,8 +1297,8 @@ def save_cml(slider: Slider, directory) -> Path:
     slip = {"fk": 3, "first_order": 1, "continuum": 0}[c.slip]
     run = CMLRun(
         title=f"CML Version 4.032 run.dat ({slider.name}, written by physics.cml)",
-        radii_m=(SAVE_DISK_RADIUS_M,), skews_deg=(-c.skew_deg if c.skew_deg else 0.0,),
-        rpms=(c.speed_m_s * 60 / (2 * math.pi * SAVE_DISK_RADIUS_M),),
+        radii_m=(radius,), skews_deg=(-c.skew_deg if c.skew_deg else 0.0,),
+        rpms=(c.speed_m_s * 60 / (2 * math.pi * radius),),
         p0_pa=c.ambient_pressure_pa, mean_free_path_m=c.mean_free_path_m, viscosity_pa_s=c.viscosity_pa_s,
         load_kg=c.load_gf / 1e3, pivot_offset_x_m=slider.pivot_m[0] - L / 2,
         pivot_offset_y_m=slider.pivot_m[1] - W / 2, pitch_torque_unm=c.pitch_static_torque_nm * 1e6,

@@ -17,6 +17,7 @@ import pytest
 
 from physics import GF, Conditions, SliderFormatError, load_slider
 from physics.cml import (
+    SAVE_DISK_RADIUS_M,
     CMLWarning,
     cml_recess,
     read_cml,
@@ -483,6 +484,9 @@ def test_json_to_cml_to_json_round_trip(tmp_path):
     assert b.pivot_m == pytest.approx(a.pivot_m, rel=1e-12) and b.transducer_m == pytest.approx(a.transducer_m)
     assert (b.length_m, b.width_m, b.thickness_m) == (a.length_m, a.width_m, a.thickness_m)
     for f in dataclasses.fields(Conditions):
+        if f.name == "disk_radius_m":  # CML always has a disk: save_cml puts the slider at 10 m
+            assert b.conditions.disk_radius_m == SAVE_DISK_RADIUS_M
+            continue
         va, vb = getattr(a.conditions, f.name), getattr(b.conditions, f.name)
         assert vb == (va if isinstance(va, str) else pytest.approx(va, rel=1e-12, abs=1e-300)), f.name
     # a skewed, torqued, first-order variant keeps its conditions too (skew sign included)
@@ -490,7 +494,14 @@ def test_json_to_cml_to_json_round_trip(tmp_path):
                    roll_static_torque_nm=-0.1e-6, slip="first_order", mean_free_path_m=60e-9)
     v = slider_from_cml(save_cml(a.replace(conditions=c, pivot_m=(0.4e-3, 0.36e-3)), tmp_path / "v"))
     for f in dataclasses.fields(Conditions):
+        if f.name == "disk_radius_m":
+            assert v.conditions.disk_radius_m == SAVE_DISK_RADIUS_M
+            continue
         assert getattr(v.conditions, f.name) == pytest.approx(getattr(c, f.name), rel=1e-12), f.name
+    # a rotating-disk slider keeps its radius
+    r = slider_from_cml(save_cml(a.replace(conditions=dataclasses.replace(c, disk_radius_m=0.03)), tmp_path / "r"))
+    assert r.conditions.disk_radius_m == pytest.approx(0.03, rel=1e-12)
+    assert r.conditions.speed_m_s == pytest.approx(9.0, rel=1e-12)
     assert v.pivot_m == pytest.approx((0.4e-3, 0.36e-3), rel=1e-12)
     rail, run = read_rail(folder / "rail.dat"), read_run(folder / "run.dat")
     assert run.radii_m == (10.0,) and run.disk_speed_m_s == pytest.approx(15.0, rel=1e-14)
