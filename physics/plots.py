@@ -28,52 +28,35 @@ def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    f = eq.pressure
+    m, f = eq._model, eq.pressure
     xm, ym = f.x_m * 1e3, f.y_m * 1e3
-    tx, ty = (v * 1e3 for v in eq._model.slider.transducer_m)
-    paths = []
-
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    q = (f.p_pa - eq._model.pa) / eq._model.pa
+    tx, ty = (v * 1e3 for v in m.slider.transducer_m)
+    px, py = (v * 1e3 for v in m.slider.pivot_m)
+    q = (f.p_pa - m.pa) / m.pa
     lim = np.abs(q).max()
-    im = ax.pcolormesh(xm, ym, q.T, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="gouraud")
-    fig.colorbar(im, ax=ax, label="(p - p_a) / p_a")
-    ax.plot(tx, ty, "k+", ms=10, label="transducer")
-    ax.set(xlabel="x (mm), leading edge at 0", ylabel="y (mm)", aspect="equal",
-           title=f"{title} air-bearing pressure: peak {f.p_pa.max() / eq._model.pa:.1f} p_a")
-    ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    paths.append(out_dir / "pressure.png")
-    save_figure(fig, paths[-1])
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    rec = eq._model.node_h0.reshape(eq._model.shape) * H_REF * 1e9
-    im = ax.pcolormesh(xm, ym, rec.T, cmap="cividis_r", shading="nearest")
-    fig.colorbar(im, ax=ax, label="recess below the ABS plane (nm)")
-    ax.plot(tx, ty, "r+", ms=10, label="transducer")
-    px, py = (v * 1e3 for v in eq._model.slider.pivot_m)
-    ax.plot(px, py, "wx", ms=8, label="pivot")
-    ax.set(xlabel="x (mm), leading edge at 0", ylabel="y (mm)", aspect="equal",
-           title=f"{title} recess map ({len(f.x_m)} x {len(f.y_m)} grid)")
-    ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    paths.append(out_dir / "recess.png")
-    save_figure(fig, paths[-1])
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7.5, 5))
     h = np.maximum(f.spacing_m * 1e9, 0.1)
-    im = ax.pcolormesh(xm, ym, h.T, cmap="viridis", norm=LogNorm(vmin=max(h.min(), 0.1), vmax=h.max()),
-                       shading="nearest")
-    fig.colorbar(im, ax=ax, label="spacing (nm)")
-    ax.plot(tx, ty, "r+", ms=10, label=f"transducer: {eq.fh_transducer_nm:.2f} nm")
-    ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
-           title=f"{title} spacing: d* = {eq.min_spacing_nm:.2f} nm, pitch {eq.pitch_urad:.1f} urad, "
-                 f"roll {eq.roll_urad:.2f} urad")
-    ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    paths.append(out_dir / "spacing.png")
-    save_figure(fig, paths[-1])
-    plt.close(fig)
+    maps = [
+        ("pressure.png", q, dict(cmap="RdBu_r", vmin=-lim, vmax=lim, shading="gouraud"), "(p - p_a) / p_a",
+         f"air-bearing pressure: peak {f.p_pa.max() / m.pa:.1f} p_a", "transducer"),
+        ("recess.png", m.node_h0.reshape(m.shape) * H_REF * 1e9, dict(cmap="cividis_r", shading="nearest"),
+         "recess below the ABS plane (nm)", f"recess map ({len(f.x_m)} x {len(f.y_m)} grid)", "transducer"),
+        ("spacing.png", h, dict(cmap="viridis", norm=LogNorm(vmin=max(h.min(), 0.1), vmax=h.max()),
+                                shading="nearest"), "spacing (nm)",
+         f"spacing: d* = {eq.min_spacing_nm:.2f} nm, pitch {eq.pitch_urad:.1f} urad, roll {eq.roll_urad:.2f} urad",
+         f"transducer: {eq.fh_transducer_nm:.2f} nm"),
+    ]
+    paths = []
+    for name, field_, style, cbar, what, tlabel in maps:
+        fig, ax = plt.subplots(figsize=(7.5, 5))
+        im = ax.pcolormesh(xm, ym, field_.T, **style)
+        fig.colorbar(im, ax=ax, label=cbar)
+        ax.plot(tx, ty, "r+", ms=10, label=tlabel)
+        ax.plot(px, py, "x", color="0.5", ms=7, label="pivot")
+        ax.set(xlabel="x (mm), leading edge at 0", ylabel="y (mm)", aspect="equal", title=f"{title} {what}")
+        ax.title.set_fontsize(10)
+        ax.legend(loc="lower left", fontsize=8)
+        fig.tight_layout()
+        paths.append(out_dir / name)
+        save_figure(fig, paths[-1])
+        plt.close(fig)
     return paths
