@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -38,6 +37,15 @@ def save_figure(fig, path) -> None:
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+_LIMITS = []
+
+
+def _single_threaded_worker() -> None:
+    from threadpoolctl import threadpool_limits
+
+    _LIMITS.append(threadpool_limits(limits=1))  # kept referenced: the limit lasts the worker's life
+
+
 def _restore(saved: dict) -> None:
     for k, v in saved.items():
         if v is None:
@@ -62,10 +70,11 @@ def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, execu
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     if own:
         # one BLAS thread per worker: the sparse solves oversubscribe the cores otherwise
-        # (measured: 2 workers ran slower than 1); fresh interpreters pick the setting up
+        # (measured: 2 workers ran slower than 1).  Forked workers get the limit from the
+        # initializer; the environment covers platforms that spawn them.
         os.environ.update({k: "1" for k in _THREAD_VARS})
         ex = ProcessPoolExecutor(max_workers=workers or min(len(jobs), os.cpu_count() or 1),
-                                 mp_context=multiprocessing.get_context("spawn"))
+                                 initializer=_single_threaded_worker)
     else:
         ex = executor
     try:

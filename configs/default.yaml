@@ -1,0 +1,41 @@
+# LightningCLI config of one surrogate member:  python train.py fit --config configs/default.yaml
+# (plain `python train.py` trains the whole ensemble with this config, one seed per member).
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 600
+  check_val_every_n_epoch: 5
+  log_every_n_steps: 10
+  default_root_dir: runs/fit
+  enable_model_summary: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val_loss
+        mode: min
+        save_top_k: 1
+        save_last: false
+        filename: "best-{epoch:04d}-{val_loss:.5f}"
+    - class_path: lightning.pytorch.callbacks.EarlyStopping
+      init_args:
+        monitor: val_loss
+        mode: min
+        patience: 40          # validation checks, i.e. 40 x check_val_every_n_epoch epochs
+model:
+  hidden: 64
+  layers: 3
+  activation: silu
+  lr: 0.003
+  weight_decay: 1.0e-06
+  stability_weight: 0.3
+  target_weights: null
+  scheduler: cosine
+data:
+  path: datasets/femto-small
+  batch_size: 128
+  val_fraction: 0.15
+  test_fraction: 0.15
+  seed: 0                 # the design split; the ensemble varies seed_everything, not this
+  num_workers: 0
+  max_designs: null
