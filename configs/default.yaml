@@ -4,8 +4,8 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 600
-  check_val_every_n_epoch: 5
+  max_epochs: 300
+  check_val_every_n_epoch: 10
   log_every_n_steps: 10
   default_root_dir: runs/fit
   enable_model_summary: false
@@ -21,19 +21,19 @@ trainer:
       init_args:
         monitor: val_loss
         mode: min
-        patience: 40          # validation checks, i.e. 40 x check_val_every_n_epoch epochs
+        patience: 10          # validation checks, i.e. 10 x check_val_every_n_epoch epochs
 model:
-  hidden: 64
+  hidden: 128
   layers: 3
   activation: silu
-  lr: 0.003
-  weight_decay: 1.0e-06
+  lr: 0.002
+  weight_decay: 1.0e-04
   stability_weight: 0.3
   target_weights: null
   scheduler: cosine
 data:
   path: datasets/femto-small
-  batch_size: 128
+  batch_size: 256
   val_fraction: 0.15
   test_fraction: 0.15
   seed: 0                 # the design split; the ensemble varies seed_everything, not this

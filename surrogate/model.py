@@ -35,23 +35,83 @@ BRANCHES = ("flying", "contact")
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
 
-def add_branch_frac(pts: dict) -> dict:
-    """Add ``branch_frac`` (see the module docstring) to dataset columns from
-    :func:`surrogate.data.load_columns`; returns ``pts``."""
-    frac = np.array(pts["arclength_frac"], dtype=float, copy=True)
-    kind = pts["branch_kind"]
+# where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
+# trace); contact (low-TP end of the trace, loss of stability going down, jump point, top)
+FLYING_KNOTS = (0.0, 0.5, 1.0)
+CONTACT_KNOTS = (0.0, 0.05, 0.5, 1.0)
+
+
+def _change_arclength(arc, tp, stable, bound_tp=None):
+    """Arclength of the first change of stability along a branch (between the two points
+    around it, linear in TP when the boundary's TP is known), or None."""
+    ch = np.flatnonzero(np.diff(stable.astype(int)))
+    if not len(ch):
+        return None
+    i = ch[0]
+    w = 0.5
+    if bound_tp is not None and tp[i + 1] != tp[i]:
+        w = float(np.clip((bound_tp - tp[i]) / (tp[i + 1] - tp[i]), 0.0, 1.0))
+    return arc[i] + w * (arc[i + 1] - arc[i])
+
+
+def _warp(a, knots_a, knots_s):
+    """Piecewise-linear map of arclengths ``a`` through the landmarks (dropping any that
+    are not strictly increasing)."""
+    ka, ks = [knots_a[0]], [knots_s[0]]
+    for x, s in zip(knots_a[1:], knots_s[1:]):
+        if x is not None and x > ka[-1]:
+            ka.append(x)
+            ks.append(s)
+    if len(ka) < 2:
+        return np.zeros_like(a)
+    if ks[-1] != knots_s[-1]:  # the end landmark was dropped: stretch the last one to 1
+        ks[-1] = knots_s[-1]
+    return np.interp(a, ka, ks)
+
+
+def add_branch_frac(pts: dict, bounds: dict | None = None) -> dict:
+    """Add ``branch_frac`` to dataset columns from :func:`surrogate.data.load_columns`;
+    returns ``pts``.
+
+    ``branch_frac`` is a position along the branch in [0, 1], piecewise linear in the
+    arclength between landmarks that sit at the same position for every design: on the
+    flying branch TP = 0 (0), the loss of stability at the fold (0.5) and the end of the
+    trace (1); on the contact branch (``contact_down`` reversed, then ``contact_up``) its
+    low-TP end (0), where it loses stability going down in TP (0.05), the jump point (0.5)
+    and its top (1).  Aligning the landmarks makes the curves of different designs alike
+    (the fold, where the flying branch turns back and loses stability, is always at 0.5),
+    which is what lets a small MLP interpolate between designs.  ``bounds`` (the dataset's
+    boundaries) places a change of stability between its two points by its TP; without it,
+    half-way."""
+    frac = np.zeros(len(pts["tp_nm"]))
+    kind, arc, tp, stable = pts["branch_kind"], pts["arclength_nm"], pts["tp_nm"], pts["stable"].astype(bool)
+
+    def bound_tp(bid):
+        if bounds is None:
+            return None
+        r = np.flatnonzero(bounds["branch_id"] == bid)
+        return float(bounds["tp_nm"][r[0]]) if len(r) else None
+
     for d in np.unique(pts["design_id"]):
         of = pts["design_id"] == d
-        up, down = of & (kind == "contact_up"), of & (kind == "contact_down")
-        if not (up.any() or down.any()):
+        fly = np.flatnonzero(of & (kind == "flying"))
+        if len(fly):
+            fly = fly[np.argsort(arc[fly])]
+            a = arc[fly]
+            fold = _change_arclength(a, tp[fly], stable[fly], bound_tp(pts["branch_id"][fly[0]]))
+            frac[fly] = _warp(a, (a[0], fold, a[-1]), FLYING_KNOTS)
+        up = np.flatnonzero(of & (kind == "contact_up"))
+        down = np.flatnonzero(of & (kind == "contact_down"))
+        if not (len(up) or len(down)):
             continue
-        s_up = pts["arclength_nm"][up]
-        s_down = pts["arclength_nm"][down]
-        lo = s_down.max() if down.any() else 0.0
-        total = lo + (s_up.max() if up.any() else 0.0)
-        total = total if total > 0 else 1.0
-        frac[up] = (lo + s_up) / total
-        frac[down] = (lo - s_down) / total
+        down = down[np.argsort(-arc[down])]  # from the low-TP end up to the jump point
+        up = up[np.argsort(arc[up])]
+        lo = arc[down].max() if len(down) else 0.0
+        idx = np.r_[down, up]
+        a = np.r_[lo - arc[down], lo + arc[up]]
+        bid = pts["branch_id"][down[0]] if len(down) else None
+        end = _change_arclength(a, tp[idx], stable[idx], bound_tp(bid) if bid is not None else None)
+        frac[idx] = _warp(a, (a[0], end, lo, a[-1]), CONTACT_KNOTS)
     pts["branch_frac"] = frac
     return pts
 
@@ -71,7 +131,7 @@ class BranchDataModule(EquilibriumDataModule):
         if self._data:
             return
         pts, bounds, meta = load_columns(self.path)
-        add_branch_frac(pts)
+        add_branch_frac(pts, bounds)
         if self.hparams.max_designs:
             keep = np.isin(pts["design_id"], np.unique(pts["design_id"])[: self.hparams.max_designs])
             pts = {k: v[keep] for k, v in pts.items()}
@@ -182,14 +242,15 @@ class SurrogateMLP(L.LightningModule):
         bce = F.binary_cross_entropy_with_logits(out[:, -1], stable)
         loss = reg + self.hparams.stability_weight * bce
         n = len(x)
+        self.log(f"{stage}_loss", loss, batch_size=n, prog_bar=True, on_step=False, on_epoch=True)
+        if stage == "train":  # per-step logging is most of the cost of a step this small: the loss only
+            return loss
         acc = ((out[:, -1] > 0).float() == stable).float().mean()
         mae = ((out[:, :-1] - y).abs() * self.y_std).mean(0)  # physical units
-        logs = {f"{stage}_loss": loss, f"{stage}_mse": reg, f"{stage}_bce": bce, f"{stage}_stability_acc": acc}
+        logs = {f"{stage}_mse": reg, f"{stage}_bce": bce, f"{stage}_stability_acc": acc}
         for i, name in enumerate(self.targets):
             logs[f"{stage}_mae_{name}"] = mae[i]
         self.log_dict(logs, batch_size=n, prog_bar=False, on_step=False, on_epoch=True)
-        if stage != "train":
-            self.log(f"{stage}_loss", loss, batch_size=n, prog_bar=True, on_step=False, on_epoch=True)
         return loss
 
     def training_step(self, batch, batch_idx):

@@ -1,0 +1,459 @@
+"""Predictions from a trained surrogate ensemble: every equilibrium at a TP, the stable
+state on a rising-TP sweep, and the stability boundaries.
+
+The network (:mod:`surrogate.model`) knows each branch as a curve in its own arclength
+coordinate ``s`` in [0, 1] (``flying``: TP = 0 through the fold and back; ``contact``: the
+whole solid-contact branch, from its low-TP end up to the top of the traced range).  At a
+query TP, :meth:`Surrogate.predict` evaluates each branch densely in ``s``, finds every
+``s`` where the ensemble-mean TP(s) crosses the query (bracket on the grid, then
+regula-falsi steps on the model itself) and evaluates the ensemble there -- so a design
+gets 0, 1, 2 or 3 states at a TP (typically two flying states, stable and unstable, below
+the fold, plus the contact state above the contact branch's end), never an average of
+branches.  States exist only where a branch was traced (TP in the dataset's range).
+
+Uncertainty.  ``*_std`` is the standard deviation across ensemble members (population,
+ddof = 0) of each member's output *at the state's branch position*; for boundaries each
+member's own crossing is used.  ``p_stable`` is the mean of the members' sigmoids.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from surrogate.model import BRANCH_COLUMNS, BRANCHES, StackedEnsemble, SurrogateMLP
+
+FORMAT_VERSION = 1
+METADATA_FILE = "surrogate.json"
+
+
+def _is_torch(designs) -> bool:
+    return any(isinstance(v, torch.Tensor) for v in designs.values())
+
+
+class Surrogate:
+    """A deep ensemble of :class:`~surrogate.model.SurrogateMLP` members behind a
+    design-level API.
+
+    ``model`` maps *physical* inputs (N, n_in), columns in the order ``inputs``, to
+    (targets (K, N, n_targets), stability logits (K, N)) -- a
+    :class:`~surrogate.model.StackedEnsemble`, or any callable with that contract (the
+    tests use an analytic one).  ``members`` (the Lightning modules) are needed only by
+    :meth:`save`."""
+
+    def __init__(self, model, inputs, targets, metadata: dict | None = None, members: list | None = None):
+        self.model = model
+        self.inputs, self.targets = tuple(inputs), tuple(targets)
+        if "tp_nm" not in self.targets:
+            raise ValueError("the surrogate needs tp_nm among its targets (TP is found by inverting TP(s))")
+        missing = [c for c in BRANCH_COLUMNS if c not in self.inputs]
+        if missing:
+            raise ValueError(f"inputs must include the branch coordinates {list(BRANCH_COLUMNS)}; missing {missing}")
+        self.design_parameters = tuple(c for c in self.inputs if c not in BRANCH_COLUMNS)
+        self.metadata = dict(metadata or {})
+        self.members = members
+
+    # -- construction, files -------------------------------------------------------------
+    @classmethod
+    def from_members(cls, members: list[SurrogateMLP], metadata: dict | None = None) -> "Surrogate":
+        for m in members:
+            if m.hparams.get("normalization") is None:
+                raise ValueError("every member needs its normalization (train it with a DataModule, or pass "
+                                 "normalization=... to SurrogateMLP)")
+            m.eval()
+        ens = StackedEnsemble(members).eval()
+        return cls(ens, members[0].inputs, members[0].targets, metadata, members=list(members))
+
+    def save(self, path) -> Path:
+        """Write ``path/`` with ``member_K.ckpt`` (Lightning-loadable checkpoints) and
+        ``surrogate.json`` (inputs, targets, normalization, metadata)."""
+        if not self.members:
+            raise ValueError("only a surrogate built from SurrogateMLP members can be saved")
+        import lightning
+
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        names = []
+        for i, m in enumerate(self.members):
+            name = f"member_{i}.ckpt"
+            torch.save({"state_dict": m.state_dict(), "hyper_parameters": dict(m.hparams),
+                        "pytorch-lightning_version": lightning.__version__}, path / name)
+            names.append(name)
+        meta = {**self.metadata, "format_version": FORMAT_VERSION, "members": names, "inputs": list(self.inputs),
+                "targets": list(self.targets), "normalization": dict(self.members[0].hparams["normalization"]),
+                "saved": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+        (path / METADATA_FILE).write_text(json.dumps(meta, indent=2, default=_json_default), encoding="utf-8")
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Surrogate":
+        """Load a folder written by :meth:`save` (``python train.py`` writes one)."""
+        path = Path(path)
+        meta_file = path / METADATA_FILE
+        if not meta_file.exists():
+            raise FileNotFoundError(f"{path}: no {METADATA_FILE}; is this a folder written by Surrogate.save?")
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        members = [SurrogateMLP.load_from_checkpoint(path / name, map_location="cpu", weights_only=False)
+                   for name in meta["members"]]
+        return cls.from_members(members, meta)
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _parse(self, designs, tp_nm=None, need_tp: bool = True):
+        """-> (design matrix (Q, nd) float32, tp (Q,) or None, broadcast shape, torch?)"""
+        if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):  # a pandas DataFrame
+            designs = {c: designs[c].to_numpy() for c in designs.columns}
+        if not isinstance(designs, dict):
+            raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
+        as_torch = _is_torch(designs) or isinstance(tp_nm, torch.Tensor)
+        fixed = self.metadata.get("fixed_parameters", {})
+        known = set(self.design_parameters) | {"tp_nm"} | set(fixed)
+        unknown = sorted(set(designs) - known)
+        if unknown:
+            raise ValueError(f"unknown design parameter(s) {unknown}; this surrogate takes "
+                             f"{list(self.design_parameters)} (+ tp_nm)")
+        missing = [c for c in self.design_parameters if c not in designs]
+        if missing:
+            raise ValueError(f"missing design parameter(s) {missing}")
+        for k, v in fixed.items():
+            if k in designs and not np.allclose(_np(designs[k]), v, rtol=1e-6, atol=0):
+                raise ValueError(f"{k}: this surrogate was trained at {k} = {v} only")
+        if tp_nm is None:
+            tp_nm = designs.get("tp_nm")
+        elif "tp_nm" in designs:
+            raise ValueError("give tp_nm either in designs or as the argument, not both")
+        if need_tp and tp_nm is None:
+            raise ValueError("no tp_nm: pass it in designs or as tp_nm=...")
+        cols = [torch.as_tensor(_np(designs[c]) if not isinstance(designs[c], torch.Tensor) else designs[c],
+                                dtype=torch.float64).detach() for c in self.design_parameters]
+        if need_tp and tp_nm is not None:
+            cols.append(torch.as_tensor(_np(tp_nm) if not isinstance(tp_nm, torch.Tensor) else tp_nm,
+                                        dtype=torch.float64).detach())
+        cols = torch.broadcast_tensors(*cols)
+        shape = tuple(cols[0].shape)
+        flat = [c.reshape(-1) for c in cols]
+        d = torch.stack(flat[: len(self.design_parameters)], 1).float()
+        tp = flat[-1].float() if need_tp and tp_nm is not None else None
+        return d, tp, shape, as_torch
+
+    # -- the branch curves ------------------------------------------------------------------
+    def _x(self, d: torch.Tensor, branch: int, s: torch.Tensor) -> torch.Tensor:
+        """Model inputs for designs d (U, nd) at positions s (U, M) on ``branch``: (U*M, n_in)."""
+        u, m = s.shape
+        cols = []
+        j = 0
+        for name in self.inputs:
+            if name == "branch_contact":
+                cols.append(torch.full((u, m), float(branch)))
+            elif name == "branch_frac":
+                cols.append(s)
+            else:
+                cols.append(d[:, j, None].expand(u, m))
+                j += 1
+        return torch.stack(cols, -1).reshape(u * m, len(self.inputs))
+
+    def _eval(self, d: torch.Tensor, branch: int, s: torch.Tensor, chunk_rows: int = 1 << 16):
+        """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M)."""
+        u, m = s.shape
+        per = max(1, chunk_rows // max(m, 1))
+        ys, ls = [], []
+        with torch.inference_mode():
+            for a in range(0, u, per):
+                x = self._x(d[a:a + per], branch, s[a:a + per])
+                y, logit = self.model(x)
+                n = min(per, u - a)
+                ys.append(y.reshape(y.shape[0], n, m, -1))
+                ls.append(logit.reshape(logit.shape[0], n, m))
+        if not ys:
+            k = 1
+            return torch.zeros(k, 0, m, len(self.targets)), torch.zeros(k, 0, m)
+        return torch.cat(ys, 1), torch.cat(ls, 1)
+
+    def branch_curves(self, designs, n: int = 256) -> dict:
+        """Each branch evaluated on ``n`` positions s in [0, 1]: ``{"flying": {...}, "contact": {...}}``
+        with ``s`` (n,), and (N, n) arrays: each target's mean and ``_std``, ``p_stable``."""
+        d, _, shape, as_torch = self._parse(designs, need_tp=False)
+        s = torch.linspace(0, 1, n)
+        out = {}
+        for b, name in enumerate(BRANCHES):
+            y, logit = self._eval(d, b, s.expand(len(d), n))
+            res = {"s": s}
+            for i, t in enumerate(self.targets):
+                res[t] = y[..., i].mean(0).reshape(*shape, n)
+                res[f"{t}_std"] = y[..., i].std(0, unbiased=False).reshape(*shape, n)
+            res["p_stable"] = torch.sigmoid(logit).mean(0).reshape(*shape, n)
+            out[name] = res
+        return _convert(out, as_torch)
+
+    # -- every equilibrium at a TP ------------------------------------------------------------
+    def predict(self, designs, tp_nm=None, max_states: int = 3, n_grid: tuple[int, int] = (128, 64),
+                refine: int = 0) -> dict:
+        """Every equilibrium the branches give at each query TP.
+
+        ``designs`` maps the design parameters (``self.design_parameters``, e.g. lube_nm,
+        steepness; fixed parameters of the training data are accepted at their value) and
+        optionally ``tp_nm`` to arrays (numpy, torch, or a pandas DataFrame); ``tp_nm`` may
+        instead be given as an argument.  Everything is broadcast together to a query
+        shape ``B`` (e.g. lube_nm of shape (N, 1) and tp_nm of shape (T,) -> B = (N, T));
+        identical designs share one evaluation of their branches.
+
+        Returns a dict (torch tensors if any input was a tensor, else numpy arrays):
+
+        * ``n_states`` (B): number of equilibria found (0 .. ``max_states``)
+        * ``branch`` (B, S): 0 = flying, 1 = contact, -1 = padding; ``branch_names``: the labels
+        * ``s`` (B, S): position along that branch (0..1)
+        * ``tp_nm`` (B, S): the ensemble-mean TP of the state (equals the query to solver-ish accuracy)
+        * each other target (``min_spacing_nm``, ``fh_transducer_nm``, ``pitch_urad``, ``roll_urad``)
+          and ``<target>_std`` (B, S): ensemble mean and standard deviation
+        * ``p_stable`` (B, S): mean of the members' stability probabilities; ``stable`` (B, S): p >= 0.5
+        * ``query_tp_nm`` (B): the query TP
+
+        with S = ``max_states`` and padding NaN (``branch`` -1, ``stable`` False); states are
+        ordered flying before contact and by s within a branch.  ``n_grid`` is the number of
+        grid positions per branch used to bracket the crossings.  With ``refine = 0`` (the
+        default, fastest) the state is interpolated linearly from the grid's ensemble
+        statistics; ``refine = n`` instead takes n regula-falsi steps on the model and
+        evaluates the ensemble at the root (exact to the model, ~n+1 more evaluations per
+        state).  See :meth:`stable_state` for the state a
+        rising-TP sweep is in."""
+        d, tp, shape, as_torch = self._parse(designs, tp_nm)
+        res = self._states(d, tp, max_states, n_grid, refine)
+        out = {k: v.reshape(*shape, *v.shape[1:]) for k, v in res.items()}
+        out = _convert(out, as_torch)
+        out["branch_names"] = BRANCHES
+        return out
+
+    def _states(self, d, tp, max_states, n_grid, refine) -> dict:
+        q = len(tp)
+        uniq, inv = torch.unique(d, dim=0, return_inverse=True) if q else (d, torch.zeros(0, dtype=torch.long))
+        found_b, found_s, found_q, found_y, found_p = [], [], [], [], []
+        for b in range(len(BRANCHES)):
+            m = n_grid[b]
+            s = torch.linspace(0, 1, m)
+            y, logit = self._eval(uniq, b, s.expand(len(uniq), m))
+            tp_grid = y[..., self.targets.index("tp_nm")].mean(0)  # (U, M)
+            g = tp_grid[inv] - tp[:, None]  # (Q, M)
+            # segment j brackets a root if the sign changes or it starts on one (or ends on the last node)
+            cross = (g[:, :-1] * g[:, 1:] < 0) | (g[:, :-1] == 0)
+            cross[:, -1] |= g[:, -1] == 0
+            qi, j = torch.nonzero(cross, as_tuple=True)
+            if len(qi) == 0:
+                continue
+            lo_s, hi_s = s[j], s[j + 1]
+            lo_g, hi_g = g[qi, j], g[qi, j + 1]
+            if refine > 0:  # regula falsi on the model, then the ensemble at the root
+                s_star = self._refine(uniq[inv[qi]], b, tp[qi], lo_s, hi_s, lo_g, hi_g, refine)
+                ye, le = self._eval(uniq[inv[qi]], b, s_star[:, None])
+                ye, pe = ye[:, :, 0], torch.sigmoid(le[:, :, 0])  # (K, n, T), (K, n)
+                found_y.append(torch.stack([ye.mean(0), ye.std(0, unbiased=False)], -1))
+                found_p.append(pe.mean(0))
+            else:  # linear interpolation of the grid's ensemble statistics (fastest)
+                s_star = _secant(lo_s, hi_s, lo_g, hi_g)
+                w = ((s_star - lo_s) / (hi_s - lo_s))[:, None]
+                stats = torch.stack([y.mean(0), y.std(0, unbiased=False)], -1)  # (U, M, T, 2)
+                u = inv[qi]
+                found_y.append(stats[u, j] * (1 - w[..., None]) + stats[u, j + 1] * w[..., None])
+                pg = torch.sigmoid(logit).mean(0)
+                found_p.append(pg[u, j] * (1 - w[:, 0]) + pg[u, j + 1] * w[:, 0])
+            found_b.append(torch.full_like(qi, b))
+            found_s.append(s_star)
+            found_q.append(qi)
+        out = {"n_states": torch.zeros(q, dtype=torch.long), "branch": torch.full((q, max_states), -1),
+               "s": torch.full((q, max_states), math.nan), "p_stable": torch.full((q, max_states), math.nan),
+               "stable": torch.zeros(q, max_states, dtype=torch.bool), "query_tp_nm": tp.clone()}
+        for t in self.targets:
+            out[t] = torch.full((q, max_states), math.nan)
+            if t != "tp_nm":
+                out[f"{t}_std"] = torch.full((q, max_states), math.nan)
+        if not found_q:
+            return out
+        qi, b, s_star = torch.cat(found_q), torch.cat(found_b), torch.cat(found_s)
+        ys, ps = torch.cat(found_y), torch.cat(found_p)
+        order = torch.argsort(qi * 4.0 + b * 2.0 + s_star, stable=True)  # by query, branch, s
+        qi, b, s_star, ys, ps = qi[order], b[order], s_star[order], ys[order], ps[order]
+        counts = torch.bincount(qi, minlength=q)
+        start = torch.cumsum(counts, 0) - counts
+        slot = torch.arange(len(qi)) - start[qi]
+        if int(counts.max()) > max_states:
+            warnings.warn(f"up to {int(counts.max())} equilibria at one TP; keeping the first {max_states} "
+                          "(raise max_states)", stacklevel=3)
+        keep = slot < max_states
+        qi, b, s_star, slot, ys, ps = qi[keep], b[keep], s_star[keep], slot[keep], ys[keep], ps[keep]
+        out["n_states"] = torch.clamp(counts, max=max_states)
+        out["branch"][qi, slot] = b
+        out["s"][qi, slot] = s_star
+        out["p_stable"][qi, slot] = ps
+        out["stable"][qi, slot] = ps >= 0.5
+        for i, t in enumerate(self.targets):
+            out[t][qi, slot] = ys[:, i, 0]
+            if t != "tp_nm":
+                out[f"{t}_std"][qi, slot] = ys[:, i, 1]
+        return out
+
+    def _refine(self, d, b, tp, lo_s, hi_s, lo_g, hi_g, steps):
+        """Regula falsi (Illinois) for ensemble-mean TP(s) = tp inside each bracket."""
+        i_tp = self.targets.index("tp_nm")
+        s_star = _secant(lo_s, hi_s, lo_g, hi_g)
+        side = torch.zeros_like(lo_s)
+        for _ in range(steps):
+            y, _ = self._eval(d, b, s_star[:, None])
+            g = y[:, :, 0, i_tp].mean(0) - tp
+            left = torch.sign(g) == torch.sign(lo_g)  # root is between s_star and hi
+            lo_s, lo_g = torch.where(left, s_star, lo_s), torch.where(left, g, lo_g)
+            hi_s, hi_g = torch.where(left, hi_s, s_star), torch.where(left, hi_g, g)
+            # Illinois: halve the stale end's residual when the same end moves twice
+            hi_g = torch.where(left & (side == 1), hi_g / 2, hi_g)
+            lo_g = torch.where(~left & (side == -1), lo_g / 2, lo_g)
+            side = torch.where(left, torch.ones_like(side), -torch.ones_like(side))
+            s_star = torch.where(g == 0, s_star, _secant(lo_s, hi_s, lo_g, hi_g))
+        return s_star
+
+    # -- the sweep a designer asks about ------------------------------------------------------
+    def stable_state(self, designs, tp_nm=None, **kw) -> dict:
+        """The stable state the slider is in when TP rises from 0: on the flying branch
+        while it is stable (before the onset), then on the contact branch (the stable
+        contact state of highest s).  Same fields as :meth:`predict` without the state
+        axis (``branch`` -1 and NaN where no stable state is predicted)."""
+        d, tp, shape, as_torch = self._parse(designs, tp_nm)
+        res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (128, 64)), kw.pop("refine", 0))
+        uniq, inv = torch.unique(d, dim=0, return_inverse=True) if len(d) else (d, torch.zeros(0, dtype=torch.long))
+        onset_s = self._boundaries(uniq, kw.pop("n_boundary", 512))["onset_s"][inv]
+        onset_s = torch.where(torch.isnan(onset_s), torch.full_like(onset_s, 2.0), onset_s)  # never unstable
+        b, s, ok = res["branch"], res["s"], res["stable"]
+        fly = (b == 0) & (s < onset_s[:, None])
+        con = (b == 1) & ok
+        score = torch.where(fly, 10.0 - s, torch.where(con, s, torch.full_like(s, -1.0)))  # flying first
+        score = torch.nan_to_num(score, nan=-1.0)
+        best = score.argmax(1)
+        has = score.max(1).values >= 0 if len(score) else torch.zeros(0, dtype=torch.bool)
+        out = {}
+        for k, v in res.items():
+            if k in ("n_states", "query_tp_nm"):
+                continue
+            pick = v.gather(1, best[:, None])[:, 0]
+            if v.dtype == torch.bool:
+                pick = pick & has
+            elif k == "branch":
+                pick = torch.where(has, pick, torch.full_like(pick, -1))
+            else:
+                pick = torch.where(has, pick, torch.full_like(pick, math.nan))
+            out[k] = pick.reshape(shape)
+        out["query_tp_nm"] = res["query_tp_nm"].reshape(shape)
+        out = _convert(out, as_torch)
+        out["branch_names"] = BRANCHES
+        return out
+
+    # -- stability boundaries -------------------------------------------------------------
+    def boundaries(self, designs, tp_range=(0.0, 45.0), n_grid: int = 512) -> dict:
+        """Per design: the predicted onset (the stable flying branch's first loss of
+        stability, where P(stable) along it falls through 0.5) and end (where the contact
+        branch, followed down in TP from its top, loses stability).
+
+        Returns arrays of the designs' broadcast shape: ``onset_tp_nm``,
+        ``onset_min_spacing_nm``, ``end_tp_nm``, ``end_min_spacing_nm`` (at the crossing of
+        the ensemble-mean probability), each with ``_std`` (the spread of the members' own
+        crossings), ``onset_s`` / ``end_s`` (branch positions) and ``fold_tp_nm`` (the
+        maximum of the mean TP(s) on the flying branch, which the onset should equal where
+        stability is lost at the fold).  NaN where no crossing is predicted or it lies
+        outside ``tp_range``."""
+        d, _, shape, as_torch = self._parse(designs, need_tp=False)
+        res = self._boundaries(d, n_grid)
+        lo, hi = tp_range
+        for which in ("onset", "end"):
+            t = res[f"{which}_tp_nm"]
+            bad = (t < lo) | (t > hi)
+            for k in list(res):
+                if k.startswith(which + "_"):
+                    res[k] = torch.where(bad, torch.full_like(res[k], math.nan), res[k])
+        return _convert({k: v.reshape(shape) for k, v in res.items()}, as_torch)
+
+    def _boundaries(self, d: torch.Tensor, n_grid: int) -> dict:
+        u = len(d)
+        s = torch.linspace(0, 1, n_grid)
+        i_tp, i_ds = self.targets.index("tp_nm"), self.targets.index("min_spacing_nm")
+        out = {}
+        for b, which in ((0, "onset"), (1, "end")):
+            y, logit = self._eval(d, b, s.expand(u, n_grid))
+            p_m = torch.sigmoid(logit)  # (K, U, M)
+            cands = {"mean": p_m.mean(0, keepdim=True), "members": p_m}
+            cross = {}
+            for key, p in cands.items():
+                unstable = p < 0.5
+                m = n_grid
+                if b == 0:  # first fall, scanning up from s = 0
+                    idx = torch.where(unstable.any(-1), unstable.float().argmax(-1), torch.full(p.shape[:2], -1))
+                    j0 = idx - 1  # the segment (j0, j0 + 1) that goes from stable to unstable
+                else:  # scanning down from s = 1: the highest unstable grid point
+                    rev = unstable.flip(-1)
+                    last = m - 1 - rev.float().argmax(-1)
+                    idx = torch.where(unstable.any(-1), last, torch.full(p.shape[:2], -1))
+                    j0 = idx  # segment (idx, idx + 1) from unstable to stable
+                valid = (idx >= 0) & (j0 >= 0) & (j0 < m - 1)
+                j0c = j0.clamp(0, m - 2)
+                pa = p.gather(-1, j0c[..., None])[..., 0]
+                pb = p.gather(-1, (j0c + 1)[..., None])[..., 0]
+                w = ((pa - 0.5) / (pa - pb)).clamp(0, 1)
+                sc = s[j0c] + w * (s[j0c + 1] - s[j0c])
+                cross[key] = torch.where(valid, sc, torch.full_like(sc, math.nan))
+            s_mean = cross["mean"][0]  # (U,)
+            ym, _ = self._eval(d, b, torch.nan_to_num(s_mean, nan=0.0)[:, None])
+            tp_mean, ds_mean = ym[:, :, 0, i_tp].mean(0), ym[:, :, 0, i_ds].mean(0)
+            s_mem = cross["members"]  # (K, U)
+            k = s_mem.shape[0]
+            y_own = torch.full((k, u, 2), math.nan)
+            for i in range(k):
+                yi, _ = self._eval(d, b, torch.nan_to_num(s_mem[i], nan=0.0)[:, None])
+                y_own[i, :, 0], y_own[i, :, 1] = yi[i, :, 0, i_tp], yi[i, :, 0, i_ds]
+            y_own[torch.isnan(s_mem)] = math.nan
+            nan = torch.isnan(s_mean)
+            out[f"{which}_s"] = s_mean
+            out[f"{which}_tp_nm"] = torch.where(nan, torch.full_like(tp_mean, math.nan), tp_mean)
+            out[f"{which}_tp_nm_std"] = _nanstd(y_own[..., 0])
+            out[f"{which}_min_spacing_nm"] = torch.where(nan, torch.full_like(ds_mean, math.nan), ds_mean)
+            out[f"{which}_min_spacing_nm_std"] = _nanstd(y_own[..., 1])
+            if b == 0:
+                out["fold_tp_nm"] = y[..., i_tp].mean(0).max(-1).values
+        return out
+
+
+def _secant(lo_s, hi_s, lo_g, hi_g):
+    den = lo_g - hi_g
+    w = torch.where(den != 0, lo_g / torch.where(den != 0, den, torch.ones_like(den)), torch.full_like(den, 0.5))
+    return lo_s + w.clamp(0, 1) * (hi_s - lo_s)
+
+
+def _nanstd(x: torch.Tensor) -> torch.Tensor:
+    """Population std over dim 0 ignoring NaN (NaN where fewer than one value)."""
+    ok = ~torch.isnan(x)
+    n = ok.sum(0)
+    mean = torch.where(ok, x, torch.zeros_like(x)).sum(0) / n.clamp(min=1)
+    var = torch.where(ok, (x - mean) ** 2, torch.zeros_like(x)).sum(0) / n.clamp(min=1)
+    return torch.where(n > 0, var.sqrt(), torch.full_like(mean, math.nan))
+
+
+def _np(v):
+    return np.asarray(v, dtype=np.float64)
+
+
+def _convert(obj, as_torch: bool):
+    if isinstance(obj, dict):
+        return {k: _convert(v, as_torch) for k, v in obj.items()}
+    if isinstance(obj, torch.Tensor) and not as_torch:
+        a = obj.numpy()
+        return a.astype(np.float64) if a.dtype == np.float32 else a
+    return obj
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.ndarray, tuple)):
+        return list(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")

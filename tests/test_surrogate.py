@@ -1,0 +1,216 @@
+"""The neural surrogate: the model, the ensemble, the TP inversion and boundaries, the CLI.
+
+The inversion and boundary tests use an analytic two-member "ensemble" whose branch
+curves are known in closed form, so every expected state is computed by hand."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from surrogate.data import DEFAULT_TARGETS
+from surrogate.model import BRANCH_INPUTS, BranchDataModule, SurrogateMLP, add_branch_frac
+from surrogate.predict import Surrogate
+
+ROOT = Path(__file__).resolve().parents[1]
+DATASET = ROOT / "datasets" / "femto-small"
+N_IN, N_T = len(BRANCH_INPUTS), len(DEFAULT_TARGETS)
+IDENTITY = {"inputs": list(BRANCH_INPUTS), "targets": list(DEFAULT_TARGETS), "x_mean": [0.0] * N_IN,
+            "x_std": [1.0] * N_IN, "y_mean": [0.0] * N_T, "y_std": [1.0] * N_T}
+DELTA = 0.1  # the analytic members' d* offsets: +DELTA and -DELTA, so the ensemble std is DELTA
+
+
+class ParabolaEnsemble:
+    """Analytic 2-member ensemble (physical inputs lube_nm, steepness, branch_contact, s).
+
+    flying:  TP = 40 lube (1 - 4 (s - 1/2)^2)  (fold at s = 1/2, TP = 40 lube), d* = 10 - 8 s,
+             stability logit 50 (1/2 - s)    (stability lost at the fold)
+    contact: TP = 5 + 40 s, d* = -1 - s, logit 50 (s - 0.1)  (end at s = 0.1: TP = 9, d* = -1.1)
+    member k adds (+DELTA, -DELTA)[k] to d*; fh = d* + 1, pitch = 100, roll = 0."""
+
+    def __call__(self, x):
+        lube, contact, s = x[:, 0], x[:, 2], x[:, 3]
+        fly = contact < 0.5
+        tp = torch.where(fly, 40 * lube * (1 - 4 * (s - 0.5) ** 2), 5 + 40 * s)
+        ds = torch.where(fly, 10 - 8 * s, -1 - s)
+        logit = torch.where(fly, 50 * (0.5 - s), 50 * (s - 0.1))
+        ys = []
+        for off in (DELTA, -DELTA):
+            d = ds + off
+            ys.append(torch.stack([tp, d, d + 1, torch.full_like(d, 100.0), torch.zeros_like(d)], -1))
+        return torch.stack(ys), torch.stack([logit, logit])
+
+
+@pytest.fixture
+def parabola():
+    return Surrogate(ParabolaEnsemble(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
+
+
+def _member(seed, normalization=IDENTITY, **kw):
+    torch.manual_seed(seed)
+    return SurrogateMLP(normalization=normalization, hidden=16, layers=2, **kw)
+
+
+def test_model_forward_backward_shapes():
+    """Reference: the model's contract, one output per target plus a stability logit, and a
+    loss whose gradient reaches every parameter."""
+    m = _member(0)
+    x, y, st = torch.randn(8, N_IN), torch.randn(8, N_T), torch.randint(0, 2, (8,)).float()
+    out = m(x)
+    assert out.shape == (8, N_T + 1)
+    loss = ((out[:, :-1] - y) ** 2).mean() + torch.nn.functional.binary_cross_entropy_with_logits(out[:, -1], st)
+    loss.backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in m.parameters())
+    targets, p = m.predict_physical(x)
+    assert targets.shape == (8, N_T) and p.shape == (8,) and ((p >= 0) & (p <= 1)).all()
+
+
+def test_branch_frac_is_one_coordinate_per_branch_with_aligned_landmarks():
+    """Reference: the shipped dataset's labels -- along the flying branch stability is lost
+    at the fold, which branch_frac puts at 0.5 for every design; on the contact branch
+    (contact_down reversed, then contact_up) branch_frac rises monotonically, with the jump
+    point at 0.5, so no two contact states of a design share a position."""
+    from surrogate.data import load_columns
+
+    pts, bds, _ = load_columns(DATASET)
+    add_branch_frac(pts, bds)
+    f, kind, stable = pts["branch_frac"], pts["branch_kind"], pts["stable"].astype(bool)
+    fly = kind == "flying"
+    assert np.all(f[fly & stable] <= 0.5) and np.all(f[fly & ~stable] >= 0.5)
+    for d in np.unique(pts["design_id"])[:5]:
+        up = (pts["design_id"] == d) & (kind == "contact_up")
+        down = (pts["design_id"] == d) & (kind == "contact_down")
+        assert f[up].min() == pytest.approx(0.5) and f[down].max() == pytest.approx(0.5)
+        assert np.all(f[up][f[up] > 0.5] > 0.5) and np.all(f[down][f[down] < 0.5] < 0.5)
+        assert len(np.unique(np.r_[f[up], f[down]])) == up.sum() + down.sum() - 1  # the jump point twice
+
+
+def test_normalization_is_in_the_checkpoint_and_used_on_load(tmp_path):
+    """Reference: the DataModule's train-split statistics; a model loaded from the checkpoint
+    alone must un-normalize with exactly those."""
+    import lightning as L
+
+    dm = BranchDataModule(str(DATASET), max_designs=6, batch_size=64)
+    model = SurrogateMLP(hidden=16, layers=2)
+    trainer = L.Trainer(max_epochs=1, limit_train_batches=2, limit_val_batches=1, accelerator="cpu", logger=False,
+                        enable_progress_bar=False, enable_model_summary=False, default_root_dir=tmp_path)
+    trainer.fit(model, datamodule=dm)
+    ckpt = tmp_path / "m.ckpt"
+    trainer.save_checkpoint(ckpt)
+    loaded = SurrogateMLP.load_from_checkpoint(ckpt, weights_only=False)
+    assert loaded.hparams.normalization == dm.normalization
+    np.testing.assert_allclose(loaded.y_std.numpy(), dm.normalization["y_std"], rtol=1e-6)
+    x = torch.tensor([[1.0, 1.0, 0.0, 0.3]])
+    y, _ = loaded.predict_physical(x)
+    raw = loaded((x - torch.tensor(dm.normalization["x_mean"])) / torch.tensor(dm.normalization["x_std"]))
+    expect = raw[0, :-1] * torch.tensor(dm.normalization["y_std"]) + torch.tensor(dm.normalization["y_mean"])
+    torch.testing.assert_close(y[0], expect.float())
+
+
+def test_ensemble_mean_std_shapes_and_types(tmp_path):
+    """Reference: three members with different seeds must disagree (std > 0); numpy in gives
+    numpy out, torch in gives torch out, with the documented shapes; save/load round trips."""
+    sur = Surrogate.from_members([_member(k) for k in range(3)], {"fixed_parameters": {}})
+    designs = {"lube_nm": np.array([0.9, 1.0, 1.1]), "steepness": np.array([1.0, 1.0, 1.2])}
+    c = sur.branch_curves(designs, n=32)
+    assert c["flying"]["min_spacing_nm"].shape == (3, 32) and c["contact"]["p_stable"].shape == (3, 32)
+    assert np.all(c["flying"]["min_spacing_nm_std"] > 0)
+    res = sur.predict(designs, tp_nm=np.array([1.0, 5.0, 9.0]))
+    assert isinstance(res["min_spacing_nm"], np.ndarray) and res["min_spacing_nm"].shape == (3, 3)
+    assert res["n_states"].shape == (3,) and res["min_spacing_nm_std"].shape == (3, 3)
+    rt = sur.predict({k: torch.tensor(v) for k, v in designs.items()}, tp_nm=torch.tensor([1.0, 5.0, 9.0]))
+    assert isinstance(rt["min_spacing_nm"], torch.Tensor) and isinstance(rt["n_states"], torch.Tensor)
+    np.testing.assert_allclose(rt["min_spacing_nm"].numpy(), res["min_spacing_nm"], rtol=1e-6, equal_nan=True)
+    b = sur.boundaries({k: torch.tensor(v) for k, v in designs.items()})
+    assert isinstance(b["onset_tp_nm"], torch.Tensor) and b["onset_tp_nm"].shape == (3,)
+    sur.save(tmp_path / "sur")
+    again = Surrogate.load(tmp_path / "sur")
+    np.testing.assert_allclose(again.branch_curves(designs, n=32)["contact"]["tp_nm"], c["contact"]["tp_nm"],
+                               rtol=1e-6)
+
+
+def test_tp_inversion_finds_every_branch_state(parabola):
+    """Reference: ParabolaEnsemble in closed form.  lube = 1, TP = 30: flying s = 1/2 -+ 1/4
+    (d* = 8 stable, d* = 4 unstable) and contact s = 25/40 (d* = -1.625); TP = 42 is above
+    the fold (40): the contact state only; TP = 2: the two flying states s = 1/2 -+
+    sqrt(0.95/4), no contact state (its branch starts at TP = 5); lube = 0.5 (fold at 20),
+    TP = 30: contact only."""
+    designs = {"lube_nm": np.array([1.0, 1.0, 1.0, 0.5]), "steepness": np.ones(4)}
+    r = parabola.predict(designs, tp_nm=np.array([30.0, 42.0, 2.0, 30.0]), refine=3)
+    np.testing.assert_array_equal(r["n_states"], [3, 1, 2, 1])
+    np.testing.assert_array_equal(r["branch"], [[0, 0, 1], [1, -1, -1], [0, 0, -1], [1, -1, -1]])
+    h = math.sqrt(0.95 / 4)
+    s_exp = [[0.25, 0.75, 0.625], [0.925, np.nan, np.nan], [0.5 - h, 0.5 + h, np.nan], [0.625, np.nan, np.nan]]
+    np.testing.assert_allclose(r["s"], s_exp, atol=1e-5)
+    ds_exp = [[8.0, 4.0, -1.625], [-1.925, np.nan, np.nan], [10 - 8 * (0.5 - h), 10 - 8 * (0.5 + h), np.nan],
+              [-1.625, np.nan, np.nan]]
+    np.testing.assert_allclose(r["min_spacing_nm"], ds_exp, atol=1e-4)
+    np.testing.assert_allclose(r["tp_nm"][0], [30.0, 30.0, 30.0], atol=1e-3)
+    np.testing.assert_allclose(r["min_spacing_nm_std"][0], [DELTA] * 3, atol=1e-6)
+    np.testing.assert_array_equal(r["stable"][0], [True, False, True])
+    # the default, grid interpolation without model refinement: same states, close values
+    fast = parabola.predict(designs, tp_nm=np.array([30.0, 42.0, 2.0, 30.0]))
+    np.testing.assert_array_equal(fast["branch"], r["branch"])
+    np.testing.assert_allclose(fast["min_spacing_nm"], r["min_spacing_nm"], atol=2e-3)
+    # broadcasting: designs (2, 1) x TPs (3,) -> (2, 3)
+    g = parabola.predict({"lube_nm": np.array([[1.0], [0.5]]), "steepness": np.ones((2, 1))},
+                         tp_nm=np.array([2.0, 30.0, 42.0]))
+    np.testing.assert_array_equal(g["n_states"], [[2, 3, 1], [2, 1, 1]])
+    # tp_nm inside designs, torch in -> torch out
+    t = parabola.predict({"lube_nm": torch.tensor([1.0]), "steepness": torch.tensor([1.0]),
+                          "tp_nm": torch.tensor([30.0])})
+    assert isinstance(t["s"], torch.Tensor) and t["n_states"].tolist() == [3]
+
+
+def test_stable_state_follows_flying_then_contact(parabola):
+    """Reference: ParabolaEnsemble; rising from TP = 0 the slider stays on the flying branch
+    (s < 1/2) up to the fold at TP = 40, then is on the contact branch (TP = 5 + 40 s)."""
+    r = parabola.stable_state({"lube_nm": np.ones(3), "steepness": np.ones(3)}, np.array([2.0, 30.0, 42.0]))
+    np.testing.assert_array_equal(r["branch"], [0, 0, 1])
+    np.testing.assert_allclose(r["min_spacing_nm"], [10 - 8 * (0.5 - math.sqrt(0.95 / 4)), 8.0, -1.925], atol=2e-3)
+    assert r["stable"].all()
+
+
+def test_boundaries_on_the_analytic_branches(parabola):
+    """Reference: ParabolaEnsemble: onset at the fold s = 1/2 (TP = 40 lube, d* = 6), end
+    where the contact logit changes sign, s = 0.1 (TP = 9, d* = -1.1); the members share
+    their logits, so the TP std is 0 and the d* std is DELTA."""
+    b = parabola.boundaries({"lube_nm": np.array([1.0, 0.5]), "steepness": np.ones(2)})
+    np.testing.assert_allclose(b["onset_tp_nm"], [40.0, 20.0], atol=1e-3)
+    np.testing.assert_allclose(b["onset_min_spacing_nm"], [6.0, 6.0], atol=1e-3)
+    np.testing.assert_allclose(b["end_tp_nm"], [9.0, 9.0], atol=1e-2)
+    np.testing.assert_allclose(b["end_min_spacing_nm"], [-1.1, -1.1], atol=1e-3)
+    np.testing.assert_allclose(b["onset_tp_nm_std"], [0.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(b["onset_min_spacing_nm_std"], [DELTA, DELTA], atol=1e-5)
+    np.testing.assert_allclose(b["fold_tp_nm"], [40.0, 20.0], atol=1e-3)
+    # outside tp_range: NaN
+    c = parabola.boundaries({"lube_nm": np.array([1.0]), "steepness": np.ones(1)}, tp_range=(0.0, 30.0))
+    assert np.isnan(c["onset_tp_nm"][0]) and c["end_tp_nm"][0] == pytest.approx(9.0, abs=1e-2)
+
+
+def test_unknown_or_missing_design_parameter_is_a_clear_error(parabola):
+    """Reference: the surrogate's own list of design parameters."""
+    with pytest.raises(ValueError, match="unknown design parameter"):
+        parabola.predict({"lube_nm": [1.0], "steepness": [1.0], "speed": [3.0]}, tp_nm=[1.0])
+    with pytest.raises(ValueError, match="missing design parameter"):
+        parabola.predict({"lube_nm": [1.0]}, tp_nm=[1.0])
+
+
+def test_train_py_fit_through_lightning_cli(tmp_path):
+    """Reference: LightningCLI's contract -- `train.py fit --config` writes the resolved
+    config.yaml (SaveConfigCallback) and a ModelCheckpoint checkpoint under default_root_dir."""
+    cmd = [sys.executable, "train.py", "fit", "--config", "configs/default.yaml", "--trainer.max_epochs=2",
+           "--trainer.check_val_every_n_epoch=1", "--trainer.enable_progress_bar=false",
+           f"--trainer.default_root_dir={tmp_path}", "--data.max_designs=8", "--model.hidden=16"]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-3000:]
+    configs = list(tmp_path.rglob("config.yaml"))
+    ckpts = list(tmp_path.rglob("*.ckpt"))
+    assert configs and ckpts, sorted(str(p) for p in tmp_path.rglob("*"))
+    assert "max_designs: 8" in configs[0].read_text()
+    m = SurrogateMLP.load_from_checkpoint(ckpts[0], weights_only=False)
+    assert m.hparams.normalization is not None and m.hparams.hidden == 16
