@@ -56,11 +56,12 @@ def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: i
 
 class EquilibriumDataModule(L.LightningDataModule):
     """Batches (x, y, stable) of normalized inputs, normalized targets and the stability
-    label (0/1) from a dataset folder written by ``python -m physics dataset``."""
+    label (0/1) from a dataset folder written by ``python -m physics dataset``.
+    ``max_designs`` keeps only the first designs (quick trials)."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=DEFAULT_INPUTS, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
-                 num_workers: int = 0):
+                 num_workers: int = 0, max_designs: int | None = None):
         super().__init__()
         self.save_hyperparameters()
         self.path = Path(path)
@@ -69,14 +70,21 @@ class EquilibriumDataModule(L.LightningDataModule):
         self.splits: dict | None = None
         self._data: dict = {}
 
+    def _load(self) -> tuple[dict, dict, dict]:
+        """Columns, boundaries and metadata of the dataset (subclasses add columns here)."""
+        return load_columns(self.path)
+
     def setup(self, stage: str | None = None) -> None:
         if self._data:
             return
-        pts, _, meta = load_columns(self.path)
+        pts, bounds, meta = self._load()
+        if self.hparams.max_designs:  # a subset of designs, for quick trials
+            keep = np.isin(pts["design_id"], np.unique(pts["design_id"])[: self.hparams.max_designs])
+            pts = {k: v[keep] for k, v in pts.items()}
         missing = [c for c in self.inputs + self.targets if c not in pts]
         if missing:
             raise ValueError(f"{self.path}: no column(s) {missing}; available: {sorted(pts)}")
-        self.meta = meta
+        self.meta, self.boundaries = meta, bounds
         hp = self.hparams
         if self.splits is None:
             self.splits = split_designs(pts["design_id"], hp.val_fraction, hp.test_fraction, hp.seed)

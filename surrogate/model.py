@@ -25,9 +25,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.utils.data import TensorDataset
 
-from surrogate.data import DEFAULT_TARGETS, EquilibriumDataModule, load_columns, split_designs
+from surrogate.data import DEFAULT_TARGETS, EquilibriumDataModule
 
 BRANCH_INPUTS = ("lube_nm", "steepness", "branch_contact", "branch_frac")
 BRANCH_COLUMNS = ("branch_contact", "branch_frac")  # inputs that say where on which branch, not the design
@@ -123,44 +122,13 @@ class BranchDataModule(EquilibriumDataModule):
     def __init__(self, path: str = "datasets/femto-small", inputs=BRANCH_INPUTS, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
                  num_workers: int = 0, max_designs: int | None = None):
-        super().__init__(path, inputs, targets, batch_size, val_fraction, test_fraction, seed, num_workers)
+        super().__init__(path, inputs, targets, batch_size, val_fraction, test_fraction, seed, num_workers,
+                         max_designs)
 
-    def setup(self, stage: str | None = None) -> None:
-        # same as the parent's, on columns with ``branch_frac`` added (and an optional
-        # subset of designs for quick trials)
-        if self._data:
-            return
-        pts, bounds, meta = load_columns(self.path)
+    def _load(self):
+        pts, bounds, meta = super()._load()
         add_branch_frac(pts, bounds)
-        if self.hparams.max_designs:
-            keep = np.isin(pts["design_id"], np.unique(pts["design_id"])[: self.hparams.max_designs])
-            pts = {k: v[keep] for k, v in pts.items()}
-        missing = [c for c in self.inputs + self.targets if c not in pts]
-        if missing:
-            raise ValueError(f"{self.path}: no column(s) {missing}; available: {sorted(pts)}")
-        self.meta, self.boundaries = meta, bounds
-        hp = self.hparams
-        if self.splits is None:
-            self.splits = split_designs(pts["design_id"], hp.val_fraction, hp.test_fraction, hp.seed)
-        x = np.stack([pts[c] for c in self.inputs], 1).astype(np.float64)
-        y = np.stack([pts[c] for c in self.targets], 1).astype(np.float64)
-        stable = pts["stable"].astype(np.float64)
-        masks = {k: np.isin(pts["design_id"], ids) for k, ids in self.splits.items()}
-        if self.normalization is None:
-            tr = masks["train"]
-            self.normalization = {
-                "inputs": list(self.inputs), "targets": list(self.targets),
-                "x_mean": x[tr].mean(0).tolist(), "x_std": np.maximum(x[tr].std(0), 1e-12).tolist(),
-                "y_mean": y[tr].mean(0).tolist(), "y_std": np.maximum(y[tr].std(0), 1e-12).tolist(),
-            }
-        nz = self.normalization
-        xn = (x - np.array(nz["x_mean"])) / np.array(nz["x_std"])
-        yn = (y - np.array(nz["y_mean"])) / np.array(nz["y_std"])
-        self.columns, self.masks = pts, masks
-        for k, m in masks.items():
-            self._data[k] = TensorDataset(torch.tensor(xn[m], dtype=torch.float32),
-                                          torch.tensor(yn[m], dtype=torch.float32),
-                                          torch.tensor(stable[m], dtype=torch.float32))
+        return pts, bounds, meta
 
 
 def mlp(n_in: int, n_out: int, hidden: int, layers: int, activation: str) -> nn.Sequential:
