@@ -253,7 +253,7 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
                 _plot_branches(ax, base, ykey=key, color=f"C{k}", label=lab, marks=False)
             ax.set(xlabel="protrusion TP* (nm)", ylabel="force (N)", title=f"{title} vs TP (t = 1.0 nm)")
             ax.legend(fontsize=8)
-            ax.text(0.01, 0.01, unstable_note, transform=ax.transAxes, fontsize=7, color="0.4")
+            ax.text(0.01, 0.01, "solid: stable, dashed: unstable", transform=ax.transAxes, fontsize=7, color="0.4")
             finish(fig, name)
 
         # Fig. 7: disturbance
