@@ -497,7 +497,9 @@ def test_json_to_cml_to_json_round_trip(tmp_path):
         if f.name == "disk_radius_m":
             assert v.conditions.disk_radius_m == SAVE_DISK_RADIUS_M
             continue
-        assert getattr(v.conditions, f.name) == pytest.approx(getattr(c, f.name), rel=1e-12), f.name
+        want = getattr(c, f.name)
+        assert getattr(v.conditions, f.name) == (want if isinstance(want, str) else pytest.approx(want, rel=1e-12)), \
+            f.name
     # a rotating-disk slider keeps its radius
     r = slider_from_cml(save_cml(a.replace(conditions=dataclasses.replace(c, disk_radius_m=0.03)), tmp_path / "r"))
     assert r.conditions.disk_radius_m == pytest.approx(0.03, rel=1e-12)

@@ -37,7 +37,7 @@ def test_json_round_trip(tmp_path):
     np.testing.assert_allclose(a.recess(X, Y), b.recess(X, Y), rtol=1e-12, atol=0)
     for f in dataclasses.fields(a.conditions):
         va, vb = getattr(a.conditions, f.name), getattr(b.conditions, f.name)
-        assert va == (vb if isinstance(vb, str) else pytest.approx(vb, rel=1e-12)), f.name
+        assert va == (pytest.approx(vb, rel=1e-12) if isinstance(vb, float) else vb), f.name
     assert a.protrusion.center_m == pytest.approx(b.protrusion.center_m, rel=1e-12)
 
 
