@@ -33,14 +33,15 @@ import numpy as np
 from .equilibrium import (
     NM,
     Equilibrium,
+    NewtonResult,
     SolverSettings,
     _var_scale,
     build_equilibrium,
     get_interface,
     get_model,
     newton,
+    sensitivity,
     solve_equilibrium,
-    total_sensitivity,
 )
 
 
@@ -276,7 +277,7 @@ class _SliderProblem:
 
     def release(self, st):
         """Drop the factorization of a point the continuation has left (memory)."""
-        st[0].lu = st[0].ev = st[0].bal = None
+        st[0].lu = st[0].ev = st[0].bal = st[0].sens = None
 
     def describe(self, st):
         return f"TP = {self.param(st):.4f} nm (d* = {st[1].min_spacing_nm:.4f} nm)"
@@ -286,20 +287,16 @@ class _SliderProblem:
         return bool(eq.stable), float(eq.det_k), float(eq.eigenvalues.real.min())
 
     def tangent(self, st, previous):
-        J = total_sensitivity(self.model, st[0], self.FREE) * self.scale  # (3, 4), scaled
+        J = sensitivity(st[0])[0][:, list(self.FREE)] * self.scale  # (3, 4), scaled
         _, _, vt = np.linalg.svd(J)
         t = vt[-1]
         if previous is not None and t @ previous < 0:
             t = -t
         return t / np.linalg.norm(t)
 
-    def _dp_du(self, st):
-        nr = st[0]
-        return nr.lu.solve(-nr.ev.R_v[:, list(self.FREE)] * self.scale)
-
     def correct(self, st, t, u_pred, ds):
         nr = st[0]
-        dp = self._dp_du(st) @ (u_pred - self.u(st))
+        dp = (sensitivity(nr)[1][:, list(self.FREE)] * self.scale) @ (u_pred - self.u(st))
         v0 = u_pred * self.scale
         res = newton(self.model, nr.p_int + dp, v0, self.FREE, self.conditions, self.settings, self.extra,
                      constraint=(t, u_pred))
@@ -347,7 +344,7 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     extra = get_interface(model, interface)
     problem = _SliderProblem(model, conditions, extra, solver, settings.max_corrector_iterations)
     # re-solve the start on the continuation's own footing (keeps its factorization)
-    first = problem.at_param(((_Start(eq0._p, eq0._v)), eq0), t0)
+    first = problem.at_param((NewtonResult(eq0._p, eq0._v, True, 0, 0, ""), eq0), t0)
     if first is None:
         return Branch([eq0], [], False, f"could not restart the equilibrium at TP = {t0} nm")
 
@@ -368,14 +365,6 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
         if bar is not None:
             bar.close()
     return Branch([st[1] for st in states], bounds, ok, msg, rej, its[0], its[1])
-
-
-@dataclass
-class _Start:
-    """A minimal stand-in for a NewtonResult (just the state) to seed ``at_param``."""
-
-    p_int: np.ndarray
-    v: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------

@@ -159,6 +159,7 @@ class NewtonResult:
     lu: object = None
     ev: object = None
     bal: _Balance | None = None
+    sens: tuple | None = None  # cache of :func:`sensitivity`
 
 
 def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
@@ -425,11 +426,15 @@ def stiffness_from_schur(model: ReynoldsModel, S_si: np.ndarray) -> np.ndarray:
     return -pa * L * B * S_si @ pivot_transform(model)
 
 
-def total_sensitivity(model: ReynoldsModel, nr: NewtonResult, cols=(0, 1, 2, 3)) -> np.ndarray:
-    """dG/dv_k (SI) with the pressure re-equilibrated, from the last factorization."""
-    cols = list(cols)
-    Z = nr.lu.solve(-nr.ev.R_v[:, cols])
-    return nr.bal.G_v[:, cols] + nr.bal.G_P @ Z
+def sensitivity(nr: NewtonResult) -> tuple[np.ndarray, np.ndarray]:
+    """(dG/dv (3, 4), dP/dv (n, 4)) in SI with the pressure re-equilibrated, from the
+    factorization held by ``nr`` (implicit function theorem; computed once per point).
+    dG/dv[:, :3] is the Schur complement behind the stiffness, column 3 the response to TP;
+    together they give the continuation tangent and the predictors."""
+    if nr.sens is None:
+        dP = nr.lu.solve(-nr.ev.R_v)
+        nr.sens = (nr.bal.G_v + nr.bal.G_P @ dP, dP)
+    return nr.sens
 
 
 def _stability(K: np.ndarray):
@@ -462,7 +467,7 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
         (torques if k.endswith(("_pitch", "_roll")) else forces)[k] = float(val)
     forces["net_vertical"] = float(bal.G[0] * pa * L * B)
     if nr.lu is not None:
-        S = total_sensitivity(model, nr, (0, 1, 2))
+        S = sensitivity(nr)[0][:, :3]
         K = stiffness_from_schur(model, S)
         eig, det, smin, stable = _stability(K)
     else:
@@ -499,23 +504,19 @@ def get_interface(model: ReynoldsModel, params):
 def _tangent_predict(model, p, v, tp_new, conditions, extra):
     """(p, v) moved to TP = ``tp_new`` along the tangent d(P, q)/dTP of the equilibrium
     branch at (p, v).  Falls back to (p, v) with the new TP if the point is singular."""
-    scale = _var_scale(model)
     ev = model.evaluate(p, v)
     bal = force_balance(model, ev, p, v, conditions, extra)
     v_new = v.copy()
     v_new[3] = tp_new
     try:
-        lu = spla.splu(ev.R_P, permc_spec="COLAMD")
-        Z = lu.solve(-ev.R_v * scale)
-        S = bal.G_v * scale + bal.G_P @ Z
-        dq = np.linalg.solve(S[:, :3], -S[:, 3])
+        nr = NewtonResult(p, v, True, 0, 1, "", spla.splu(ev.R_P, permc_spec="COLAMD"), ev, bal)
+        S, Z = sensitivity(nr)
+        dq = np.linalg.solve(S[:, :3], -S[:, 3])  # d(h_te, pitch, roll)/dTP along the branch
     except (RuntimeError, np.linalg.LinAlgError):
         return p, v_new
-    dtau = (tp_new - v[3]) / scale[3]
-    dp = (Z[:, :3] @ dq + Z[:, 3]) * dtau
-    dv = np.zeros(N_VARS)
-    dv[:3] = dq * dtau * scale[:3]
-    dv[3] = tp_new - v[3]
+    dtp = tp_new - v[3]
+    dp = (Z[:, :3] @ dq + Z[:, 3]) * dtp
+    dv = np.append(dq * dtp, dtp)
     alpha = _step_limit(model, p, dp, v, dv)
     return p + alpha * dp, v + alpha * dv
 
