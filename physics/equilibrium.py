@@ -518,7 +518,9 @@ def _tangent_predict(model, p, v, tp_new, conditions, extra):
     dp = (Z[:, :3] @ dq + Z[:, 3]) * dtp
     dv = np.append(dq * dtp, dtp)
     alpha = _step_limit(model, p, dp, v, dv)
-    return p + alpha * dp, v + alpha * dv
+    v_out = v + alpha * dv
+    v_out[3] = tp_new  # TP is the parameter, not a Newton unknown: always exactly the one asked for
+    return p + alpha * dp, v_out
 
 
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,

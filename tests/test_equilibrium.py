@@ -75,6 +75,24 @@ def test_warm_start_is_cheap(eq0):
     assert eq.fh_transducer_nm < eq0.fh_transducer_nm
 
 
+def test_warm_start_far_in_tp_solves_at_the_tp_asked_for():
+    """Reference: the same equilibrium reached by pseudo-arclength continuation (small
+    steps).  A warm start far away in TP has its predictor step limited; the solve must
+    still be at the TP asked for (it once kept the limited TP -- 13.6 nm for 20 nm -- and
+    reported the requested one).  Chained 5 nm warm starts stay on the flying branch."""
+    ip = physics.InterfaceParams()
+    grid = physics.GridSettings(nx=61, ny=45)
+    base = physics.solve_equilibrium(FEMTO, grid=grid, interface=ip)
+    far = physics.solve_equilibrium(FEMTO, grid=grid, protrusion_nm=20.0, interface=ip, start=base)
+    assert far._v[3] == pytest.approx(20e-9, rel=1e-12) and far.protrusion_nm == 20.0
+    eq = base
+    for tp in (5.0, 10.0, 15.0, 20.0):
+        eq = physics.solve_equilibrium(FEMTO, grid=grid, protrusion_nm=tp, interface=ip, start=eq)
+        assert eq.converged and eq.stable and eq._v[3] == pytest.approx(tp * 1e-9, rel=1e-12)
+    br = physics.sweep_protrusion(FEMTO, (0.0, 20.0), interface=ip, grid=grid)
+    assert br.reached_end and br.points[-1].min_spacing_nm == pytest.approx(eq.min_spacing_nm, abs=1e-4)
+
+
 @pytest.mark.parametrize("load_gf,speed", [(1.0, 5.0), (3.0, 5.0), (1.0, 30.0), (3.0, 30.0), (2.0, 15.0)])
 def test_converges_from_cold_start_over_loads_and_speeds(load_gf, speed):
     cond = dataclasses.replace(FEMTO.conditions.with_load_gf(load_gf), speed_m_s=speed)
