@@ -23,7 +23,7 @@ trainer:
         mode: min
         patience: 10          # validation checks, i.e. 10 x check_val_every_n_epoch epochs
 model:
-  hidden: 128
+  hidden: 64
   layers: 3
   activation: silu
   lr: 0.002
@@ -31,6 +31,9 @@ model:
   stability_weight: 0.3
   target_weights: null
   scheduler: cosine
+  landmark_hidden: 32     # the landmark head: log design -> onset / end (TP, d*)
+  landmark_layers: 2
+  landmark_weight: 1.0
 data:
   path: datasets/femto-small
   batch_size: 256
@@ -39,3 +42,4 @@ data:
   seed: 0                 # the design split; the ensemble varies seed_everything, not this
   num_workers: 0
   max_designs: null
+  designs: null           # only these design ids (an active learner's selection)

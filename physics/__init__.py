@@ -13,6 +13,8 @@ from .continuation import (
     Branch,
     BranchSet,
     ContinuationSettings,
+    LocalBoundaries,
+    locate_boundaries,
     sweep_protrusion,
     trace_branches,
 )
@@ -40,8 +42,9 @@ from .slider import (
 
 __all__ = [
     "Boundary", "Branch", "BranchSet", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
-    "GridSettings", "InterfaceParams", "PressureField", "PressureResult", "Protrusion", "Region", "Slider",
-    "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
-    "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure", "sweep_protrusion",
+    "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion", "Region",
+    "Slider", "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
+    "locate_boundaries", "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure",
+    "sweep_protrusion",
     "save_cml", "trace_branches",
 ]

@@ -192,10 +192,14 @@ def continue_branch(problem, state0, stop: float, settings: ContinuationSettings
             progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
         pn = problem.param(new)
         if (pn - stop) * direction >= 0:
-            # land exactly on the end value
-            last = problem.at_param(states[-2], stop)
-            if last is not None and problem.stability(last)[0] == problem.stability(states[-2])[0]:
-                states[-1] = last
+            # land exactly on the end value: back from the point that passed it (the nearest,
+            # and the one whose factorization the predictor can still use), else forward
+            # from the one before it
+            for near in (states[-1], states[-2]):
+                last = problem.at_param(near, stop)
+                if last is not None and problem.stability(last)[0] == problem.stability(near)[0]:
+                    states[-1] = last
+                    break
             return done(True, "reached the end of the range")
         if (pn - p0) * direction < -1e-9 * max(span, 1.0):
             return done(True, f"the branch turned back and left the range at {problem.describe(new)}")
@@ -308,10 +312,21 @@ class _SliderProblem:
         return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.extra)
 
     def at_param(self, st, tp_nm):
+        """The equilibrium at TP = ``tp_nm`` near ``st``: the first-order predictor along
+        the branch (dq/dTP at fixed TP from the sensitivities), then Newton at fixed TP."""
         nr = st[0]
-        v0 = nr.v.copy()
+        v0, p0 = nr.v.copy(), nr.p_int
+        dtp = tp_nm * NM - v0[3]
+        if dtp != 0.0 and nr.lu is not None:
+            S, Z = sensitivity(nr)
+            try:
+                dq = np.linalg.solve(S[:, :3], -S[:, 3]) * dtp
+                p0 = p0 + Z[:, :3] @ dq + Z[:, 3] * dtp
+                v0[:3] += dq
+            except np.linalg.LinAlgError:  # at a fold: no predictor
+                pass
         v0[3] = tp_nm * NM
-        res = newton(self.model, nr.p_int, v0, (0, 1, 2), self.conditions, self.settings, self.extra)
+        res = newton(self.model, p0, v0, (0, 1, 2), self.conditions, self.settings, self.extra)
         return self._wrap(res) if res.converged else None
 
 
@@ -427,3 +442,106 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
     ends = [b for b in out.contact_down.boundaries if b.stable_before and not b.stable_after]
     out.end = ends[0] if ends else None
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# the boundaries of a design, searched only near a guess (verifying a surrogate)
+
+
+@dataclass
+class LocalBoundaries:
+    """Result of :func:`locate_boundaries`: the verified ``onset`` and ``end`` (solver
+    precision: ``ContinuationSettings.boundary_tol`` in TP), the local branch pieces that
+    were traced, the cost (equilibria solved along them, wall seconds) and messages saying
+    how each boundary was reached (or why it was not)."""
+
+    onset: Boundary | None = None
+    end: Boundary | None = None
+    pieces: dict = field(default_factory=dict)  # name -> Branch
+    equilibria: int = 0
+    seconds: float = 0.0
+    messages: list = field(default_factory=list)
+
+
+def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
+                      interface=None, profile="B", conditions=None, grid=None,
+                      settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
+                      chain_step_nm: float = 5.0) -> LocalBoundaries:
+    """Find the onset (first loss of stability of the flying branch) and the end (where the
+    contact branch loses stability going down in TP) of one design, tracing only near
+    guesses of them.
+
+    Onset: warm-started solves in steps of at most ``chain_step_nm`` carry the stable
+    flying state from TP = ``tp_nm[0]`` up to ``onset_guess - margin_nm`` (cheap: a few
+    Newton iterations each, no continuation); from there the branch is followed by
+    pseudo-arclength continuation to its first loss of stability.  End: the slider is
+    jumped onto the contact branch past the onset (as :func:`trace_branches` does), carried
+    down the same way to ``end_guess + margin_nm`` and followed down to its first loss of
+    stability.  A chained step that does not land on a stable state of the branch (it is
+    past the boundary: the guess was off) is dropped and the continuation starts from the
+    last good state, so the answer is the solver's whatever the guess; only the cost
+    depends on it.
+    """
+    import time
+
+    settings = settings or ContinuationSettings()
+    kw = dict(interface=interface, profile=profile, conditions=conditions, grid=grid)
+    t_start, t_stop = (float(v) for v in tp_nm)
+    out = LocalBoundaries()
+    t0 = time.perf_counter()
+
+    def finish():
+        out.seconds = time.perf_counter() - t0
+        return out
+
+    def chain(eq, target, on_branch):
+        """Warm-started solves from eq toward TP = target; the last state on the branch."""
+        n = max(1, math.ceil(abs(target - eq.protrusion_nm) / chain_step_nm))
+        for tp in np.linspace(eq.protrusion_nm, target, n + 1)[1:]:
+            nxt = solve_equilibrium(slider, conditions, grid, protrusion_nm=float(tp), profile=profile,
+                                    interface=interface, start=eq)
+            out.equilibria += 1
+            if not (nxt.converged and nxt.stable and on_branch(nxt)):
+                out.messages.append(f"chained start stopped before TP = {tp:.3f} nm")
+                break
+            eq = nxt
+        return eq
+
+    def follow(name, eq, stop):
+        br = sweep_protrusion(slider, (eq.protrusion_nm, stop), start=eq, settings=settings, max_boundaries=1, **kw)
+        out.pieces[name] = br
+        out.equilibria += len(br.points)
+        lost = [b for b in br.boundaries if b.stable_before and not b.stable_after]
+        return lost[0] if lost else None, br
+
+    # -- onset: the stable flying state carried up to below the guess, then the branch ----
+    base = solve_equilibrium(slider, conditions, grid, protrusion_nm=t_start, profile=profile, interface=interface)
+    out.equilibria += 1
+    if not (base.converged and base.stable):
+        out.messages.append(f"no stable flying equilibrium at TP = {t_start} nm: {base.message}")
+        return finish()
+    d_floor = 0.0  # a flying state is not in solid contact (the contact branch has d* < 0)
+    start = chain(base, max(t_start, min(onset_guess - margin_nm, t_stop)), lambda e: e.min_spacing_nm > d_floor)
+    out.onset, fly = follow("flying", start, t_stop)
+    if out.onset is None:
+        out.messages.append(f"no onset above TP = {start.protrusion_nm:.3f} nm: {fly.message}")
+        return finish()
+    out.messages.append(f"onset: flying branch followed from TP = {start.protrusion_nm:.3f} nm")
+    if end_guess is None or interface is None:
+        return finish()
+
+    # -- end: jump to contact, carried down to above the guess, then down the branch -----
+    tp_jump = out.onset.tp_nm + 0.02
+    jump = jump_to_contact(slider, out.onset.point, tp_jump, interface, profile, conditions, grid)
+    out.equilibria += 1
+    if jump is None:
+        out.messages.append("no stable contact state found past the onset")
+        return finish()
+    in_contact = lambda e: e.min_spacing_nm < out.onset.min_spacing_nm - 0.5  # noqa: E731
+    start = chain(jump, min(tp_jump, max(end_guess + margin_nm, t_start)), in_contact)
+    out.end, down = follow("contact_down", start, t_start)
+    if out.end is None:
+        out.messages.append(f"no end below TP = {start.protrusion_nm:.3f} nm: {down.message}")
+    else:
+        out.messages.append(f"end: contact branch followed from TP = {start.protrusion_nm:.3f} nm")
+    return finish()

@@ -225,6 +225,37 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     return {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
 
 
+def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
+                  margin_nm: float = 1.0) -> dict:
+    """Locate one design's boundaries near guesses (runs in a worker; see
+    :func:`physics.continuation.locate_boundaries`).  Returns {"onset": {...} | None,
+    "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
+    "equilibria", "seconds", "messages"}; a failure comes back as a message."""
+    from .continuation import locate_boundaries
+    from .grid import GridSettings
+
+    space = DesignSpace(**space_dict)
+    t0 = time.perf_counter()
+    rec = {"design_id": design.get("design_id"), "onset": None, "end": None, "pieces": {}, "equilibria": 0,
+           "seconds": 0.0, "messages": []}
+    try:
+        slider, cond, ip, steep, tp = _design_inputs(space, design)
+        res = locate_boundaries(slider, onset_guess, end_guess, tp, interface=ip, profile=steep, conditions=cond,
+                                grid=GridSettings(**space.grid), margin_nm=margin_nm)
+    except Exception as exc:  # record the failure, don't lose the batch
+        rec["messages"].append(f"{type(exc).__name__}: {exc}")
+        rec["seconds"] = time.perf_counter() - t0
+        return rec
+    for which in ("onset", "end"):
+        b = getattr(res, which)
+        if b is not None:
+            rec[which] = {"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind}
+    rec["pieces"] = {k: {"tp_nm": br.tp_nm.tolist(), "min_spacing_nm": br.min_spacing_nm.tolist(),
+                         "stable": br.stable.tolist()} for k, br in res.pieces.items()}
+    rec.update(equilibria=res.equilibria, seconds=time.perf_counter() - t0, messages=res.messages)
+    return rec
+
+
 def _failure_row(base, bid, kind, message) -> dict:
     row = {**base, "tp_nm": math.nan, "branch_id": bid, "branch_kind": kind, "point_index": -1,
            "arclength_nm": math.nan, "message": message}
@@ -287,7 +318,8 @@ def provenance(space: DesignSpace) -> dict:
 
 
 def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = None, executor: Executor | None = None,
-             progress: bool = True, limit: int | None = None, on_design=None) -> Path:
+             progress: bool = True, limit: int | None = None, on_design=None,
+             extra_designs: list[dict] | None = None) -> Path:
     """Generate (or resume) the dataset of ``space`` into ``out_dir``; returns the folder.
 
     Designs run in parallel on a local process pool (``workers``, default all CPUs) or on
@@ -295,7 +327,12 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
     Each finished design is written atomically to ``parts/``; rerunning the same command
     skips those.  ``limit`` stops after that many new designs (for trials); ``on_design``
     is called with each finished design's record (points, boundaries, seconds, worker
-    peak memory)."""
+    peak memory).
+
+    ``extra_designs`` (dicts of design-parameter values, e.g. an active learner's
+    proposals) are appended to the sampled ones: they get the next design ids, are kept in
+    ``extra_designs.json`` (so a resumed or later run knows them), and are traced and
+    consolidated like the others.  A proposal equal to a design already there is skipped."""
     if not isinstance(space, DesignSpace):
         space = DesignSpace.load(space)
     out = Path(out_dir)
@@ -308,7 +345,7 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
             raise ValueError(f"{out} holds a dataset of a different design space; use another folder")
     else:
         atomic_write_text(spec, json.dumps(space.to_dict(), indent=1))
-    designs = space.designs()
+    designs = space.designs() + _extra_designs(space, out, extra_designs)
     todo = [d for d in designs if not (parts / f"points-{d['design_id']:06d}.parquet").exists()]
     if limit is not None:
         todo = todo[:limit]
@@ -322,9 +359,51 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
 
     run_parallel(trace_design, [(space.to_dict(), d) for d in todo], store, executor, workers or os.cpu_count(),
                  progress, desc=f"dataset {space.name}", total=len(designs), done=len(designs) - len(todo))
-    if all((parts / f"points-{d['design_id']:06d}.parquet").exists() for d in designs):
-        consolidate(out, space)
+    files = [parts / f"points-{d['design_id']:06d}.parquet" for d in designs]
+    if all(f.exists() for f in files):
+        merged = out / "points.parquet"
+        newest = max((f.stat().st_mtime_ns for f in parts.glob("*.parquet")), default=0)
+        if not merged.exists() or merged.stat().st_mtime_ns < newest or _merged_designs(merged) != len(designs):
+            consolidate(out, space)  # only when something is new: an unchanged dataset keeps its files
     return out
+
+
+def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> list[dict]:
+    """The extra designs stored in ``out/extra_designs.json``, with ``new`` ones appended
+    (validated, numbered after every design so far, duplicates dropped)."""
+    path = out / "extra_designs.json"
+    extra = json.loads(path.read_text()) if path.exists() else []
+    if not new:
+        return extra
+    varied = space.varied
+    fixed = {k: float(v) for k, v in space.parameters.items() if k != "tp_nm" and not isinstance(v, (list, tuple))}
+    seen = {tuple(round(float(d[k]), 12) for k in varied) for d in space.designs() + extra}
+    next_id = space.samples + len(extra)
+    for d in new:
+        unknown = set(d) - set(varied) - {"design_id"}
+        if unknown:
+            raise ValueError(f"extra design {d}: {sorted(unknown)} not varied in the design space ({varied})")
+        missing = [k for k in varied if k not in d]
+        if missing:
+            raise ValueError(f"extra design {d}: missing {missing}")
+        for k in varied:
+            v = float(d[k])
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"extra design {d}: {k} must be finite and > 0, got {v!r}")
+        key = tuple(round(float(d[k]), 12) for k in varied)
+        if key in seen:
+            continue
+        seen.add(key)
+        extra.append({"design_id": next_id, **fixed, **{k: float(d[k]) for k in varied}})
+        next_id += 1
+    atomic_write_text(path, json.dumps(extra, indent=1))
+    return extra
+
+
+def _merged_designs(path: Path) -> int:
+    import pyarrow.parquet as pq
+
+    return len(set(pq.read_table(path, columns=["design_id"]).column(0).to_pylist()))
 
 
 def consolidate(out_dir, space: DesignSpace) -> None:

@@ -6,6 +6,18 @@ user gets on a new design.  Normalization statistics (mean and standard deviatio
 input and continuous target, from the training split only) are part of the module's
 ``state_dict``, which Lightning stores in every checkpoint, and are exposed as
 ``normalization`` for the model to keep with its own hyperparameters.
+
+Branch coordinate.  Near lubricant contact the equilibrium is multi-valued in TP (a fold),
+so the surrogate learns each branch as a curve in a position ``branch_frac`` in [0, 1]
+along it (see :func:`add_branch_frac`); the dataset stores three branches per design,
+``flying``, and the solid-contact branch traced from the jump point both ways,
+``contact_up`` and ``contact_down``, which ``branch_frac`` joins into one coordinate
+(a per-branch arclength fraction would give two contact states the same position).
+
+Landmarks.  Per design, the stability boundaries of the dataset (the onset: the flying
+branch's fold; the end: where the contact branch loses stability going down in TP) are
+also served as a small table (:func:`landmark_table`), which the model learns with its own
+head: they are what a designer asks for first, and a smooth function of the design.
 """
 
 from __future__ import annotations
@@ -19,10 +31,98 @@ from torch.utils.data import DataLoader, TensorDataset
 
 from physics.dataset import read_dataset
 
-# derived columns: 1 on the solid-contact branch, and the position along the branch (0..1)
-DERIVED = ("branch_contact", "arclength_frac")
-DEFAULT_INPUTS = ("lube_nm", "steepness", "branch_contact", "arclength_frac")
+# derived columns: 1 on the solid-contact branch, the per-branch arclength fraction (0..1)
+# and the landmark-aligned position along the (joined) branch
+DERIVED = ("branch_contact", "arclength_frac", "branch_frac")
+BRANCH_COORDINATES = DERIVED  # inputs that say where on which branch, not which design
+BRANCH_INPUTS = ("lube_nm", "steepness", "branch_contact", "branch_frac")
+DEFAULT_INPUTS = BRANCH_INPUTS
 DEFAULT_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
+BRANCHES = ("flying", "contact")
+# the boundaries learned per design, and which are fitted in log (TP > 0 at both)
+LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm")
+LANDMARK_LOG = (True, False, True, False)
+
+
+# where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
+# trace); contact (low-TP end of the trace, loss of stability going down, jump point, top)
+FLYING_KNOTS = (0.0, 0.5, 1.0)
+CONTACT_KNOTS = (0.0, 0.05, 0.5, 1.0)
+
+
+def _change_arclength(arc, tp, stable, bound_tp=None):
+    """Arclength of the first change of stability along a branch (between the two points
+    around it, linear in TP when the boundary's TP is known), or None."""
+    ch = np.flatnonzero(np.diff(stable.astype(int)))
+    if not len(ch):
+        return None
+    i = ch[0]
+    w = 0.5
+    if bound_tp is not None and tp[i + 1] != tp[i]:
+        w = float(np.clip((bound_tp - tp[i]) / (tp[i + 1] - tp[i]), 0.0, 1.0))
+    return arc[i] + w * (arc[i + 1] - arc[i])
+
+
+def _warp(a, knots_a, knots_s):
+    """Piecewise-linear map of arclengths ``a`` through the landmarks (dropping any that
+    are not strictly increasing)."""
+    ka, ks = [knots_a[0]], [knots_s[0]]
+    for x, s in zip(knots_a[1:], knots_s[1:]):
+        if x is not None and x > ka[-1]:
+            ka.append(x)
+            ks.append(s)
+    if len(ka) < 2:
+        return np.zeros_like(a)
+    if ks[-1] != knots_s[-1]:  # the end landmark was dropped: stretch the last one to 1
+        ks[-1] = knots_s[-1]
+    return np.interp(a, ka, ks)
+
+
+def add_branch_frac(pts: dict, bounds: dict | None = None) -> dict:
+    """Add ``branch_frac`` to dataset columns from :func:`surrogate.data.load_columns`;
+    returns ``pts``.
+
+    ``branch_frac`` is a position along the branch in [0, 1], piecewise linear in the
+    arclength between landmarks that sit at the same position for every design: on the
+    flying branch TP = 0 (0), the loss of stability at the fold (0.5) and the end of the
+    trace (1); on the contact branch (``contact_down`` reversed, then ``contact_up``) its
+    low-TP end (0), where it loses stability going down in TP (0.05), the jump point (0.5)
+    and its top (1).  Aligning the landmarks makes the curves of different designs alike
+    (the fold, where the flying branch turns back and loses stability, is always at 0.5),
+    which is what lets a small MLP interpolate between designs.  ``bounds`` (the dataset's
+    boundaries) places a change of stability between its two points by its TP; without it,
+    half-way."""
+    frac = np.zeros(len(pts["tp_nm"]))
+    kind, arc, tp, stable = pts["branch_kind"], pts["arclength_nm"], pts["tp_nm"], pts["stable"].astype(bool)
+
+    def bound_tp(bid):
+        if bounds is None:
+            return None
+        r = np.flatnonzero(bounds["branch_id"] == bid)
+        return float(bounds["tp_nm"][r[0]]) if len(r) else None
+
+    for d in np.unique(pts["design_id"]):
+        of = pts["design_id"] == d
+        fly = np.flatnonzero(of & (kind == "flying"))
+        if len(fly):
+            fly = fly[np.argsort(arc[fly])]
+            a = arc[fly]
+            fold = _change_arclength(a, tp[fly], stable[fly], bound_tp(pts["branch_id"][fly[0]]))
+            frac[fly] = _warp(a, (a[0], fold, a[-1]), FLYING_KNOTS)
+        up = np.flatnonzero(of & (kind == "contact_up"))
+        down = np.flatnonzero(of & (kind == "contact_down"))
+        if not (len(up) or len(down)):
+            continue
+        down = down[np.argsort(-arc[down])]  # from the low-TP end up to the jump point
+        up = up[np.argsort(arc[up])]
+        lo = arc[down].max() if len(down) else 0.0
+        idx = np.r_[down, up]
+        a = np.r_[lo - arc[down], lo + arc[up]]
+        bid = pts["branch_id"][down[0]] if len(down) else None
+        end = _change_arclength(a, tp[idx], stable[idx], bound_tp(bid) if bid is not None else None)
+        frac[idx] = _warp(a, (a[0], end, lo, a[-1]), CONTACT_KNOTS)
+    pts["branch_frac"] = frac
+    return pts
 
 
 def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
@@ -38,18 +138,57 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
         s = pts["arclength_nm"][sel]
         frac[sel] = s / s.max() if s.max() > 0 else 0.0
     pts["arclength_frac"] = frac
+    add_branch_frac(pts, bds)
     return pts, bds, meta
 
 
+def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
+    """One row per design of ``pts``: ``design_id``, the design ``parameters`` and the
+    :data:`LANDMARKS` from the dataset's boundaries (the first loss of stability on the
+    flying branch, and on ``contact_down``); NaN where a design has none."""
+    ids = np.unique(pts["design_id"])
+    first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
+    out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
+    for which, kind in (("onset", "flying"), ("end", "contact_down")):
+        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
+        for j, i in enumerate(ids):
+            r = np.flatnonzero((bounds["design_id"] == i) & (bounds["branch_kind"] == kind)
+                               & bounds["stable_before"].astype(bool) & ~bounds["stable_after"].astype(bool))
+            if len(r):
+                tp[j], ds[j] = bounds["tp_nm"][r[0]], bounds["min_spacing_nm"][r[0]]
+        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    return out
+
+
+def landmark_transform(values: np.ndarray) -> np.ndarray:
+    """(..., 4) landmarks -> the space they are fitted in (log TP)."""
+    v = np.array(values, dtype=np.float64, copy=True)
+    for i, lg in enumerate(LANDMARK_LOG):
+        if lg:
+            v[..., i] = np.log(np.maximum(v[..., i], 1e-6))
+    return v
+
+
+def _finite_stat(a: np.ndarray, f, default: float) -> list:
+    """Column statistic over the finite entries (``default`` for a column with none, and
+    a standard deviation never below 1e-6)."""
+    out = []
+    for col in a.T:
+        col = col[np.isfinite(col)]
+        v = float(f(col)) if len(col) else default
+        out.append(max(v, 1e-6) if f is np.std else v)
+    return out
+
+
 def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: int) -> dict[str, np.ndarray]:
-    """Seeded split of the unique design ids into train / val / test (each non-empty when
-    there are at least three designs)."""
+    """Seeded split of the unique design ids into train / val / test (each with a positive
+    fraction non-empty when there are at least three designs; a zero fraction: empty)."""
     ids = np.unique(design_ids)
     rng = np.random.default_rng(seed)
     ids = ids[rng.permutation(len(ids))]
     n = len(ids)
-    n_test = max(1, int(round(test_fraction * n))) if n >= 3 else 0
-    n_val = max(1, int(round(val_fraction * n))) if n >= 3 else 0
+    n_test = max(1, int(round(test_fraction * n))) if n >= 3 and test_fraction > 0 else 0
+    n_val = max(1, int(round(val_fraction * n))) if n >= 3 and val_fraction > 0 else 0
     return {"test": np.sort(ids[:n_test]), "val": np.sort(ids[n_test:n_test + n_val]),
             "train": np.sort(ids[n_test + n_val:])}
 
@@ -57,11 +196,12 @@ def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: i
 class EquilibriumDataModule(L.LightningDataModule):
     """Batches (x, y, stable) of normalized inputs, normalized targets and the stability
     label (0/1) from a dataset folder written by ``python -m physics dataset``.
-    ``max_designs`` keeps only the first designs (quick trials)."""
+    ``max_designs`` keeps only the first designs (quick trials); ``designs`` only the
+    designs with these ids (e.g. the ones an active learner has chosen so far)."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=DEFAULT_INPUTS, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
-                 num_workers: int = 0, max_designs: int | None = None):
+                 num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None):
         super().__init__()
         self.save_hyperparameters()
         self.path = Path(path)
@@ -78,9 +218,15 @@ class EquilibriumDataModule(L.LightningDataModule):
         if self._data:
             return
         pts, bounds, meta = self._load()
+        if self.hparams.designs is not None:
+            keep = np.isin(pts["design_id"], np.asarray(self.hparams.designs, dtype=np.int64))
+            pts = {k: v[keep] for k, v in pts.items()}
         if self.hparams.max_designs:  # a subset of designs, for quick trials
             keep = np.isin(pts["design_id"], np.unique(pts["design_id"])[: self.hparams.max_designs])
             pts = {k: v[keep] for k, v in pts.items()}
+        if not len(pts["design_id"]):
+            raise ValueError(f"{self.path}: no designs left (designs={self.hparams.designs}, "
+                             f"max_designs={self.hparams.max_designs})")
         missing = [c for c in self.inputs + self.targets if c not in pts]
         if missing:
             raise ValueError(f"{self.path}: no column(s) {missing}; available: {sorted(pts)}")
@@ -92,22 +238,37 @@ class EquilibriumDataModule(L.LightningDataModule):
         y = np.stack([pts[c] for c in self.targets], 1).astype(np.float64)
         stable = pts["stable"].astype(np.float64)
         masks = {k: np.isin(pts["design_id"], ids) for k, ids in self.splits.items()}
+        design = [c for c in self.inputs if c not in BRANCH_COORDINATES]
+        lm = landmark_table(pts, bounds, design)
+        dx = np.log(np.stack([lm[c] for c in design], 1)) if design else np.zeros((len(lm["design_id"]), 0))
+        ly = landmark_transform(np.stack([lm[c] for c in LANDMARKS], 1))
         if self.normalization is None:
             tr = masks["train"]
+            ltr = np.isin(lm["design_id"], self.splits["train"])
             self.normalization = {
                 "inputs": list(self.inputs), "targets": list(self.targets),
                 "x_mean": x[tr].mean(0).tolist(), "x_std": np.maximum(x[tr].std(0), 1e-12).tolist(),
                 "y_mean": y[tr].mean(0).tolist(), "y_std": np.maximum(y[tr].std(0), 1e-12).tolist(),
+                # the landmark head: log design parameters in, transformed landmarks out
+                "design_inputs": design, "landmarks": list(LANDMARKS),
+                "d_mean": _finite_stat(dx[ltr], np.mean, 0.0), "d_std": _finite_stat(dx[ltr], np.std, 1.0),
+                "l_mean": _finite_stat(ly[ltr], np.mean, 0.0), "l_std": _finite_stat(ly[ltr], np.std, 1.0),
             }
         nz = self.normalization
         xn = (x - np.array(nz["x_mean"])) / np.array(nz["x_std"])
         yn = (y - np.array(nz["y_mean"])) / np.array(nz["y_std"])
+        dn = (dx - np.array(nz["d_mean"])) / np.array(nz["d_std"])
+        ln = (ly - np.array(nz["l_mean"])) / np.array(nz["l_std"])
         self.columns = pts
         self.masks = masks
+        self.landmark_columns = lm
+        self.landmarks = {}  # split -> (normalized log design (D, nd), normalized landmarks (D, 4), NaN = none)
         for k, m in masks.items():
             self._data[k] = TensorDataset(torch.tensor(xn[m], dtype=torch.float32),
                                           torch.tensor(yn[m], dtype=torch.float32),
                                           torch.tensor(stable[m], dtype=torch.float32))
+            lk = np.isin(lm["design_id"], self.splits[k])
+            self.landmarks[k] = (torch.tensor(dn[lk], dtype=torch.float32), torch.tensor(ln[lk], dtype=torch.float32))
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         return DataLoader(self._data[split], batch_size=self.hparams.batch_size, shuffle=shuffle,

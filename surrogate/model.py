@@ -1,134 +1,31 @@
-"""The neural surrogate: an MLP over (design, branch, position along the branch).
+"""The neural surrogate: an MLP over (design, branch, position along the branch), and a
+landmark head over the design.
 
 Near lubricant contact the equilibrium is multi-valued in TP (a fold), so TP is not an
-input here: each traced branch is a single-valued curve in its own arclength coordinate,
-and the network maps (design parameters, branch indicator, position along the branch) to
-the state there -- TP itself, d*, fh, pitch, roll -- and a stability logit.  Inverting
-TP(s) to find every equilibrium at a given TP is :mod:`surrogate.predict`'s job.
+input here: each traced branch is a single-valued curve in its position ``branch_frac``
+(see :mod:`surrogate.data`), and the *branch network* maps (design parameters, branch
+indicator, position) to the state there -- TP itself, d*, fh, pitch, roll -- and a
+stability logit.  Inverting TP(s) to find every equilibrium at a given TP is
+:mod:`surrogate.predict`'s job.
 
-Branch coordinate.  The dataset stores three branches per design: ``flying`` (TP = 0 through
-the fold and back, unstable beyond it), and the solid-contact branch traced from the jump
-point in both directions, ``contact_up`` and ``contact_down``.  Both contact halves start
-at the same point and both have ``branch_contact = 1``, so the DataModule's per-branch
-``arclength_frac`` is *ambiguous* on the contact branch: (design, contact, s = 0.5) is a
-state on ``contact_up`` (TP near 40 nm) and one on ``contact_down`` (TP near 20 nm), and
-an MLP fed both would average them.  :class:`BranchDataModule` therefore adds the column
-``branch_frac``: ``arclength_frac`` on the flying branch, and on the contact branch the
-position along the *whole* contact branch (0 at the low-TP end of ``contact_down``, through
-the jump point, to 1 at the top of ``contact_up``).  It is the default input of the model.
+The *landmark head* maps the (log) design parameters to the stability boundaries, the
+onset (TP and d* at the fold of the flying branch, ``branch_frac`` 0.5) and the end (where
+the contact branch loses stability, ``branch_frac`` 0.05).  They are smooth functions of
+the design, learned from one row per design, much more precisely than the branch network
+can place them along a whole curve; :mod:`surrogate.predict` pins the branch curves to them
+(one network, one set of weights per member, one loss: points + landmarks).
 """
 
 from __future__ import annotations
 
 import lightning as L
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import DEFAULT_TARGETS, EquilibriumDataModule
+from surrogate.data import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS
 
-BRANCH_INPUTS = ("lube_nm", "steepness", "branch_contact", "branch_frac")
-BRANCH_COLUMNS = ("branch_contact", "branch_frac")  # inputs that say where on which branch, not the design
-BRANCHES = ("flying", "contact")
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
-
-
-# where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
-# trace); contact (low-TP end of the trace, loss of stability going down, jump point, top)
-FLYING_KNOTS = (0.0, 0.5, 1.0)
-CONTACT_KNOTS = (0.0, 0.05, 0.5, 1.0)
-
-
-def _change_arclength(arc, tp, stable, bound_tp=None):
-    """Arclength of the first change of stability along a branch (between the two points
-    around it, linear in TP when the boundary's TP is known), or None."""
-    ch = np.flatnonzero(np.diff(stable.astype(int)))
-    if not len(ch):
-        return None
-    i = ch[0]
-    w = 0.5
-    if bound_tp is not None and tp[i + 1] != tp[i]:
-        w = float(np.clip((bound_tp - tp[i]) / (tp[i + 1] - tp[i]), 0.0, 1.0))
-    return arc[i] + w * (arc[i + 1] - arc[i])
-
-
-def _warp(a, knots_a, knots_s):
-    """Piecewise-linear map of arclengths ``a`` through the landmarks (dropping any that
-    are not strictly increasing)."""
-    ka, ks = [knots_a[0]], [knots_s[0]]
-    for x, s in zip(knots_a[1:], knots_s[1:]):
-        if x is not None and x > ka[-1]:
-            ka.append(x)
-            ks.append(s)
-    if len(ka) < 2:
-        return np.zeros_like(a)
-    if ks[-1] != knots_s[-1]:  # the end landmark was dropped: stretch the last one to 1
-        ks[-1] = knots_s[-1]
-    return np.interp(a, ka, ks)
-
-
-def add_branch_frac(pts: dict, bounds: dict | None = None) -> dict:
-    """Add ``branch_frac`` to dataset columns from :func:`surrogate.data.load_columns`;
-    returns ``pts``.
-
-    ``branch_frac`` is a position along the branch in [0, 1], piecewise linear in the
-    arclength between landmarks that sit at the same position for every design: on the
-    flying branch TP = 0 (0), the loss of stability at the fold (0.5) and the end of the
-    trace (1); on the contact branch (``contact_down`` reversed, then ``contact_up``) its
-    low-TP end (0), where it loses stability going down in TP (0.05), the jump point (0.5)
-    and its top (1).  Aligning the landmarks makes the curves of different designs alike
-    (the fold, where the flying branch turns back and loses stability, is always at 0.5),
-    which is what lets a small MLP interpolate between designs.  ``bounds`` (the dataset's
-    boundaries) places a change of stability between its two points by its TP; without it,
-    half-way."""
-    frac = np.zeros(len(pts["tp_nm"]))
-    kind, arc, tp, stable = pts["branch_kind"], pts["arclength_nm"], pts["tp_nm"], pts["stable"].astype(bool)
-
-    def bound_tp(bid):
-        if bounds is None:
-            return None
-        r = np.flatnonzero(bounds["branch_id"] == bid)
-        return float(bounds["tp_nm"][r[0]]) if len(r) else None
-
-    for d in np.unique(pts["design_id"]):
-        of = pts["design_id"] == d
-        fly = np.flatnonzero(of & (kind == "flying"))
-        if len(fly):
-            fly = fly[np.argsort(arc[fly])]
-            a = arc[fly]
-            fold = _change_arclength(a, tp[fly], stable[fly], bound_tp(pts["branch_id"][fly[0]]))
-            frac[fly] = _warp(a, (a[0], fold, a[-1]), FLYING_KNOTS)
-        up = np.flatnonzero(of & (kind == "contact_up"))
-        down = np.flatnonzero(of & (kind == "contact_down"))
-        if not (len(up) or len(down)):
-            continue
-        down = down[np.argsort(-arc[down])]  # from the low-TP end up to the jump point
-        up = up[np.argsort(arc[up])]
-        lo = arc[down].max() if len(down) else 0.0
-        idx = np.r_[down, up]
-        a = np.r_[lo - arc[down], lo + arc[up]]
-        bid = pts["branch_id"][down[0]] if len(down) else None
-        end = _change_arclength(a, tp[idx], stable[idx], bound_tp(bid) if bid is not None else None)
-        frac[idx] = _warp(a, (a[0], end, lo, a[-1]), CONTACT_KNOTS)
-    pts["branch_frac"] = frac
-    return pts
-
-
-class BranchDataModule(EquilibriumDataModule):
-    """:class:`surrogate.data.EquilibriumDataModule` with the ``branch_frac`` column
-    (one coordinate along the whole contact branch) and it as the default input."""
-
-    def __init__(self, path: str = "datasets/femto-small", inputs=BRANCH_INPUTS, targets=DEFAULT_TARGETS,
-                 batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
-                 num_workers: int = 0, max_designs: int | None = None):
-        super().__init__(path, inputs, targets, batch_size, val_fraction, test_fraction, seed, num_workers,
-                         max_designs)
-
-    def _load(self):
-        pts, bounds, meta = super()._load()
-        add_branch_frac(pts, bounds)
-        return pts, bounds, meta
 
 
 def mlp(n_in: int, n_out: int, hidden: int, layers: int, activation: str) -> nn.Sequential:
@@ -142,16 +39,21 @@ def mlp(n_in: int, n_out: int, hidden: int, layers: int, activation: str) -> nn.
 
 
 class SurrogateMLP(L.LightningModule):
-    """MLP: normalized inputs -> normalized continuous targets + one stability logit.
+    """Branch network (normalized inputs -> normalized continuous targets + one stability
+    logit) and landmark head (normalized log design parameters -> normalized landmarks).
 
     Loss = mean squared error of the normalized targets (optionally weighted per target)
-    + ``stability_weight`` x binary cross-entropy of the stability logit.  The DataModule's
-    normalization is kept in ``hparams.normalization`` (and in buffers), so a checkpoint
-    alone can un-normalize (:meth:`predict_physical`)."""
+    + ``stability_weight`` x binary cross-entropy of the stability logit
+    + ``landmark_weight`` x mean squared error of the normalized landmarks of every design
+    of the split (the DataModule's ``landmarks``; a design without a boundary is left out).
+    The DataModule's normalization is kept in ``hparams.normalization`` (and in buffers),
+    so a checkpoint alone can un-normalize (:meth:`predict_physical`,
+    :meth:`landmarks_physical`)."""
 
     def __init__(self, inputs=BRANCH_INPUTS, targets=DEFAULT_TARGETS, hidden: int = 64, layers: int = 3,
                  activation: str = "silu", lr: float = 3e-3, weight_decay: float = 1e-6, stability_weight: float = 0.3,
                  target_weights: list[float] | None = None, scheduler: str = "cosine",
+                 landmark_hidden: int = 32, landmark_layers: int = 2, landmark_weight: float = 1.0,
                  normalization: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
@@ -160,14 +62,18 @@ class SurrogateMLP(L.LightningModule):
         if scheduler not in ("cosine", "plateau", "none"):
             raise ValueError(f"scheduler must be 'cosine', 'plateau' or 'none', got {scheduler!r}")
         self.inputs, self.targets = tuple(inputs), tuple(targets)
-        n_in, n_out = len(self.inputs), len(self.targets)
+        self.design_inputs = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
+        n_in, n_out, n_d, n_l = len(self.inputs), len(self.targets), len(self.design_inputs), len(LANDMARKS)
         self.net = mlp(n_in, n_out + 1, hidden, layers, activation)
+        self.landmark_net = mlp(n_d, n_l, landmark_hidden, landmark_layers, activation)
         w = torch.ones(n_out) if target_weights is None else torch.tensor(target_weights, dtype=torch.float32)
         self.register_buffer("target_weights", w / w.mean())
-        for name, n in (("x_mean", n_in), ("y_mean", n_out)):
+        self.register_buffer("landmark_log", torch.tensor(LANDMARK_LOG))
+        for name, n in (("x_mean", n_in), ("y_mean", n_out), ("d_mean", n_d), ("l_mean", n_l)):
             self.register_buffer(name, torch.zeros(n))
-        for name, n in (("x_std", n_in), ("y_std", n_out)):
+        for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l)):
             self.register_buffer(name, torch.ones(n))
+        self._landmark_data: dict = {}
         if normalization is not None:
             self.set_normalization(normalization)
 
@@ -176,19 +82,27 @@ class SurrogateMLP(L.LightningModule):
         if list(nz["inputs"]) != list(self.inputs) or list(nz["targets"]) != list(self.targets):
             raise ValueError(f"normalization is for inputs {nz['inputs']} / targets {nz['targets']}, "
                              f"the model has {list(self.inputs)} / {list(self.targets)}")
+        if "d_mean" not in nz:  # an identity landmark normalization (hand-made normalizations in tests)
+            nz = {**nz, "design_inputs": list(self.design_inputs), "landmarks": list(LANDMARKS),
+                  "d_mean": [0.0] * len(self.design_inputs), "d_std": [1.0] * len(self.design_inputs),
+                  "l_mean": [0.0] * len(LANDMARKS), "l_std": [1.0] * len(LANDMARKS)}
         self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in nz.items()}
-        for k in ("x_mean", "x_std", "y_mean", "y_std"):
+        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
             getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
+
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if dm is None:
+            return
+        if self.hparams.get("normalization") is None and getattr(dm, "normalization", None) is not None:
+            self.set_normalization(dm.normalization)
+        self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
 
     def on_fit_start(self) -> None:
         dm = getattr(self.trainer, "datamodule", None)
         nz = getattr(dm, "normalization", None)
         if nz is not None:
             self.set_normalization(nz)
-
-    def on_test_start(self) -> None:
-        if self.hparams.get("normalization") is None:
-            self.on_fit_start()
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -201,7 +115,25 @@ class SurrogateMLP(L.LightningModule):
         out = self((x - self.x_mean) / self.x_std)
         return out[:, :-1] * self.y_std + self.y_mean, torch.sigmoid(out[:, -1])
 
+    @torch.no_grad()
+    def landmarks_physical(self, d: torch.Tensor) -> torch.Tensor:
+        """Physical design parameters (N, n_design), columns ``design_inputs`` -> the
+        :data:`~surrogate.data.LANDMARKS` (N, 4) in nm."""
+        z = self.landmark_net((torch.log(d) - self.d_mean) / self.d_std) * self.l_std + self.l_mean
+        return torch.where(self.landmark_log, torch.exp(z), z)
+
     # -- training -----------------------------------------------------------------------
+    def _landmark_loss(self, stage: str):
+        data = self._landmark_data.get(stage)
+        if data is None or not len(data[0]):
+            return None
+        d, target = (t.to(self.device) for t in data)
+        ok = torch.isfinite(target)
+        if not ok.any():
+            return None
+        err = torch.where(ok, self.landmark_net(d) - torch.nan_to_num(target), torch.zeros_like(target))
+        return (err**2).sum() / ok.sum(), err, ok
+
     def _common_step(self, batch, stage: str) -> torch.Tensor:
         x, y, stable = batch
         out = self(x)
@@ -209,6 +141,9 @@ class SurrogateMLP(L.LightningModule):
         reg = (mse * self.target_weights).mean()
         bce = F.binary_cross_entropy_with_logits(out[:, -1], stable)
         loss = reg + self.hparams.stability_weight * bce
+        lm = self._landmark_loss(stage)
+        if lm is not None:
+            loss = loss + self.hparams.landmark_weight * lm[0]
         n = len(x)
         self.log(f"{stage}_loss", loss, batch_size=n, prog_bar=True, on_step=False, on_epoch=True)
         if stage == "train":  # per-step logging is most of the cost of a step this small: the loss only
@@ -218,6 +153,8 @@ class SurrogateMLP(L.LightningModule):
         logs = {f"{stage}_mse": reg, f"{stage}_bce": bce, f"{stage}_stability_acc": acc}
         for i, name in enumerate(self.targets):
             logs[f"{stage}_mae_{name}"] = mae[i]
+        if lm is not None:
+            logs[f"{stage}_landmark_mse"] = lm[0]
         self.log_dict(logs, batch_size=n, prog_bar=False, on_step=False, on_epoch=True)
         return loss
 
@@ -248,45 +185,67 @@ class SurrogateMLP(L.LightningModule):
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
 
-class StackedEnsemble(nn.Module):
-    """K MLP members with the same architecture evaluated together: their layers' weights
-    are stacked, so one batched matmul per layer runs all members (fast on CPU).
+class _Stacked(nn.Module):
+    """The same MLP of K members as stacked weights: one batched matmul per layer."""
 
-    ``forward`` takes *physical* inputs (N, n_in) (or (K, N, n_in)) and returns physical
-    targets (K, N, n_targets) and stability logits (K, N)."""
-
-    def __init__(self, members: list[SurrogateMLP]):
+    def __init__(self, nets: list[nn.Sequential], activation: str):
         super().__init__()
-        if not members:
-            raise ValueError("an ensemble needs at least one member")
-        hp = members[0].hparams
-        for m in members[1:]:
-            if (m.hparams.hidden, m.hparams.layers, m.hparams.activation, m.inputs, m.targets) != (
-                    hp.hidden, hp.layers, hp.activation, members[0].inputs, members[0].targets):
-                raise ValueError("ensemble members must share architecture, inputs and targets")
-        self.act = ACTIVATIONS[hp.activation]()
-        lins = [[mod for mod in m.net if isinstance(mod, nn.Linear)] for m in members]
+        # in place where torch has it (inference only: no autograd through the stack)
+        self.act = nn.SiLU(inplace=True) if activation == "silu" else (
+            nn.ReLU(inplace=True) if activation == "relu" else ACTIVATIONS[activation]())
+        lins = [[mod for mod in net if isinstance(mod, nn.Linear)] for net in nets]
         self.weights = nn.ParameterList(
             [nn.Parameter(torch.stack([ls[i].weight.detach().T for ls in lins]), requires_grad=False)
              for i in range(len(lins[0]))])
         self.biases = nn.ParameterList(
             [nn.Parameter(torch.stack([ls[i].bias.detach()[None, :] for ls in lins]), requires_grad=False)
              for i in range(len(lins[0]))])
-        for k in ("x_mean", "x_std", "y_mean", "y_std"):
-            self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members]))  # (K, n)
 
-    @property
-    def k(self) -> int:
-        return self.weights[0].shape[0]
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.k, -1, -1)
-        h = (x - self.x_mean[:, None, :]) / self.x_std[:, None, :]
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        """(K, N, n_in) -> (K, N, n_out)"""
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b, h, w)
             if i < last:
                 h = self.act(h)
-        y = h[..., :-1] * self.y_std[:, None, :] + self.y_mean[:, None, :]
-        return y, h[..., -1]
+        return h
+
+
+class StackedEnsemble(nn.Module):
+    """K members with the same architecture evaluated together (fast on CPU).
+
+    ``forward`` takes *physical* inputs (N, n_in) (or (K, N, n_in)) and returns physical
+    targets (K, N, n_targets) and stability logits (K, N); ``landmarks`` takes physical
+    design parameters (N, n_design) and returns the landmarks (K, N, 4)."""
+
+    def __init__(self, members: list[SurrogateMLP]):
+        super().__init__()
+        if not members:
+            raise ValueError("an ensemble needs at least one member")
+        keys = ("hidden", "layers", "activation", "landmark_hidden", "landmark_layers")
+        hp = members[0].hparams
+        for m in members[1:]:
+            if [m.hparams.get(k) for k in keys] + [m.inputs, m.targets] != [hp.get(k) for k in keys] + [
+                    members[0].inputs, members[0].targets]:
+                raise ValueError("ensemble members must share architecture, inputs and targets")
+        self.net = _Stacked([m.net for m in members], hp.activation)
+        self.landmark_net = _Stacked([m.landmark_net for m in members], hp.activation)
+        self.design_inputs = members[0].design_inputs
+        self.register_buffer("landmark_log", members[0].landmark_log.clone())
+        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
+            self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
+
+    @property
+    def k(self) -> int:
+        return self.x_mean.shape[0]
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.k, -1, -1)
+        h = self.net((x - self.x_mean) / self.x_std)
+        return h[..., :-1] * self.y_std + self.y_mean, h[..., -1]
+
+    def landmarks(self, d: torch.Tensor) -> torch.Tensor:
+        z = torch.log(d).unsqueeze(0).expand(self.k, -1, -1)
+        z = self.landmark_net((z - self.d_mean) / self.d_std) * self.l_std + self.l_mean
+        return torch.where(self.landmark_log, torch.exp(z), z)

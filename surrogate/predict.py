@@ -1,19 +1,25 @@
 """Predictions from a trained surrogate ensemble: every equilibrium at a TP, the stable
 state on a rising-TP sweep, and the stability boundaries.
 
-The network (:mod:`surrogate.model`) knows each branch as a curve in its own arclength
-coordinate ``s`` in [0, 1] (``flying``: TP = 0 through the fold and back; ``contact``: the
+The branch network (:mod:`surrogate.model`) knows each branch as a curve in a position
+``s`` in [0, 1] along it (``flying``: TP = 0 through the fold and back; ``contact``: the
 whole solid-contact branch, from its low-TP end up to the top of the traced range).  At a
-query TP, :meth:`Surrogate.predict` evaluates each branch densely in ``s``, finds every
-``s`` where the ensemble-mean TP(s) crosses the query (bracket on the grid, then
-regula-falsi steps on the model itself) and evaluates the ensemble there -- so a design
-gets 0, 1, 2 or 3 states at a TP (typically two flying states, stable and unstable, below
-the fold, plus the contact state above the contact branch's end), never an average of
-branches.  States exist only where a branch was traced (TP in the dataset's range).
+query TP, :meth:`Surrogate.predict` evaluates each branch on a grid in ``s`` (96 and 48
+points by default), finds every ``s`` where the ensemble-mean TP(s) crosses the query and
+interpolates the ensemble's statistics there (or, with ``refine``, takes regula-falsi
+steps on the model itself) -- so a design gets 0, 1, 2 or 3 states at a TP (typically two
+flying states, stable and unstable, below the fold, plus the contact state above the
+contact branch's end), never an average of branches.  States exist only where a branch
+was traced (TP in the dataset's range).
+
+Landmarks.  Each member's curves are pinned to its landmark head (the onset at s = 0.5 on
+the flying branch: TP, d*, dTP/ds = 0 and P(stable) = 1/2; the end at s = 0.05 on the
+contact branch: TP, d*, P(stable) = 1/2), so the fold, the loss of stability and
+:meth:`Surrogate.boundaries` coincide, at the head's much more precise values.
 
 Uncertainty.  ``*_std`` is the standard deviation across ensemble members (population,
-ddof = 0) of each member's output *at the state's branch position*; for boundaries each
-member's own crossing is used.  ``p_stable`` is the mean of the members' sigmoids.
+ddof = 0) of each member's output *at the state's branch position*; for boundaries, of
+the members' landmarks.  ``p_stable`` is the mean of the members' sigmoids.
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from surrogate.model import BRANCH_COLUMNS, BRANCHES, StackedEnsemble, SurrogateMLP
+from surrogate.data import BRANCH_COORDINATES, BRANCHES, CONTACT_KNOTS, FLYING_KNOTS, LANDMARKS
+from surrogate.model import StackedEnsemble, SurrogateMLP
 
 FORMAT_VERSION = 1
 METADATA_FILE = "surrogate.json"
@@ -52,10 +59,11 @@ class Surrogate:
         self.inputs, self.targets = tuple(inputs), tuple(targets)
         if "tp_nm" not in self.targets:
             raise ValueError("the surrogate needs tp_nm among its targets (TP is found by inverting TP(s))")
-        missing = [c for c in BRANCH_COLUMNS if c not in self.inputs]
+        missing = [c for c in ("branch_contact", "branch_frac") if c not in self.inputs]
         if missing:
-            raise ValueError(f"inputs must include the branch coordinates {list(BRANCH_COLUMNS)}; missing {missing}")
-        self.design_parameters = tuple(c for c in self.inputs if c not in BRANCH_COLUMNS)
+            raise ValueError(f"inputs must include the branch coordinates branch_contact, branch_frac; "
+                             f"missing {missing}")
+        self.design_parameters = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
         self.metadata = dict(metadata or {})
         self.members = members
 
@@ -158,21 +166,49 @@ class Surrogate:
         return torch.stack(cols, -1).reshape(u * m, len(self.inputs))
 
     def _eval(self, d: torch.Tensor, branch: int, s: torch.Tensor, chunk_rows: int = 1 << 16):
-        """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M)."""
+        """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M).
+
+        With a landmark head (``model.landmarks``) each member's curves are pinned to its own
+        landmarks (see :func:`_pin`)."""
         u, m = s.shape
-        per = max(1, chunk_rows // max(m, 1))
+        pin = _PINS[branch] if hasattr(self.model, "landmarks") else None
+        extra = torch.tensor(pin["probe"]) if pin is not None else torch.zeros(0)
+        per = max(1, chunk_rows // (m + len(extra)))
         ys, ls = [], []
         with torch.inference_mode():
             for a in range(0, u, per):
-                x = self._x(d[a:a + per], branch, s[a:a + per])
-                y, logit = self.model(x)
-                n = min(per, u - a)
-                ys.append(y.reshape(y.shape[0], n, m, -1))
-                ls.append(logit.reshape(logit.shape[0], n, m))
+                da, sa = d[a:a + per], s[a:a + per]
+                n = len(da)
+                sx = torch.cat([sa, extra.expand(n, -1)], 1)
+                y, logit = self.model(self._x(da, branch, sx))
+                y, logit = y.reshape(y.shape[0], n, sx.shape[1], -1), logit.reshape(logit.shape[0], n, sx.shape[1])
+                if pin is not None:
+                    y, logit = _pin(pin, sa, y, logit, self.model.landmarks(da), self.targets)
+                ys.append(y)
+                ls.append(logit)
         if not ys:
             k = 1
             return torch.zeros(k, 0, m, len(self.targets)), torch.zeros(k, 0, m)
         return torch.cat(ys, 1), torch.cat(ls, 1)
+
+    def evaluate_points(self, designs: np.ndarray, branch: np.ndarray, s: np.ndarray) -> dict:
+        """The ensemble at given branch positions: ``designs`` (N, n_design) physical, in the
+        order ``design_parameters``; ``branch`` (N,) 0/1; ``s`` (N,) ``branch_frac``.
+        Returns numpy (N,) arrays: each target's mean and ``_std``, and ``p_stable``."""
+        d = torch.as_tensor(np.asarray(designs, float), dtype=torch.float32)
+        s = torch.as_tensor(np.asarray(s, float), dtype=torch.float32)
+        branch = np.asarray(branch).astype(int)
+        out = {k: np.full(len(s), np.nan) for k in [*self.targets, *(f"{t}_std" for t in self.targets), "p_stable"]}
+        for b in range(len(BRANCHES)):
+            sel = np.flatnonzero(branch == b)
+            if not len(sel):
+                continue
+            y, logit = self._eval(d[sel], b, s[sel, None])
+            for i, t in enumerate(self.targets):
+                out[t][sel] = y[:, :, 0, i].mean(0).numpy()
+                out[f"{t}_std"][sel] = y[:, :, 0, i].std(0, unbiased=False).numpy()
+            out["p_stable"][sel] = torch.sigmoid(logit[:, :, 0]).mean(0).numpy()
+        return out
 
     def branch_curves(self, designs, n: int = 256) -> dict:
         """Each branch evaluated on ``n`` positions s in [0, 1]: ``{"flying": {...}, "contact": {...}}``
@@ -191,7 +227,7 @@ class Surrogate:
         return _convert(out, as_torch)
 
     # -- every equilibrium at a TP ------------------------------------------------------------
-    def predict(self, designs, tp_nm=None, max_states: int = 3, n_grid: tuple[int, int] = (128, 64),
+    def predict(self, designs, tp_nm=None, max_states: int = 3, n_grid: tuple[int, int] = (96, 48),
                 refine: int = 0) -> dict:
         """Every equilibrium the branches give at each query TP.
 
@@ -230,7 +266,7 @@ class Surrogate:
 
     def _states(self, d, tp, max_states, n_grid, refine) -> dict:
         q = len(tp)
-        uniq, inv = torch.unique(d, dim=0, return_inverse=True) if q else (d, torch.zeros(0, dtype=torch.long))
+        uniq, inv = _unique_rows(d)
         found_b, found_s, found_q, found_y, found_p = [], [], [], [], []
         for b in range(len(BRANCHES)):
             m = n_grid[b]
@@ -320,8 +356,8 @@ class Surrogate:
         contact state of highest s).  Same fields as :meth:`predict` without the state
         axis (``branch`` -1 and NaN where no stable state is predicted)."""
         d, tp, shape, as_torch = self._parse(designs, tp_nm)
-        res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (128, 64)), kw.pop("refine", 0))
-        uniq, inv = torch.unique(d, dim=0, return_inverse=True) if len(d) else (d, torch.zeros(0, dtype=torch.long))
+        res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (96, 48)), kw.pop("refine", 0))
+        uniq, inv = _unique_rows(d)
         onset_s = self._boundaries(uniq, kw.pop("n_boundary", 512))["onset_s"][inv]
         onset_s = torch.where(torch.isnan(onset_s), torch.full_like(onset_s, 2.0), onset_s)  # never unstable
         b, s, ok = res["branch"], res["s"], res["stable"]
@@ -349,20 +385,27 @@ class Surrogate:
         return out
 
     # -- stability boundaries -------------------------------------------------------------
-    def boundaries(self, designs, tp_range=(0.0, 45.0), n_grid: int = 512) -> dict:
+    def boundaries(self, designs, tp_range=(0.0, 45.0), n_grid: int = 512, fold: bool = False) -> dict:
         """Per design: the predicted onset (the stable flying branch's first loss of
-        stability, where P(stable) along it falls through 0.5) and end (where the contact
-        branch, followed down in TP from its top, loses stability).
+        stability, at its fold) and end (where the contact branch, followed down in TP from
+        its top, loses stability).
 
         Returns arrays of the designs' broadcast shape: ``onset_tp_nm``,
-        ``onset_min_spacing_nm``, ``end_tp_nm``, ``end_min_spacing_nm`` (at the crossing of
-        the ensemble-mean probability), each with ``_std`` (the spread of the members' own
-        crossings), ``onset_s`` / ``end_s`` (branch positions) and ``fold_tp_nm`` (the
-        maximum of the mean TP(s) on the flying branch, which the onset should equal where
-        stability is lost at the fold).  NaN where no crossing is predicted or it lies
-        outside ``tp_range``."""
+        ``onset_min_spacing_nm``, ``end_tp_nm``, ``end_min_spacing_nm``, each with ``_std``
+        (the spread over the ensemble's members), and ``onset_s`` / ``end_s`` (branch
+        positions).  With a landmark head (trained surrogates) these are the head's: no
+        curve is evaluated, so 10^4 designs take milliseconds; otherwise they are where the
+        ensemble-mean P(stable) crosses 0.5 on an ``n_grid`` grid along the branch (the
+        std from each member's own crossing).  ``fold=True`` adds ``fold_tp_nm``, the
+        maximum of the mean TP(s) on the flying branch (a consistency check: it equals the
+        onset where stability is lost at the fold).  NaN where no boundary is predicted or
+        it lies outside ``tp_range``."""
         d, _, shape, as_torch = self._parse(designs, need_tp=False)
         res = self._boundaries(d, n_grid)
+        if fold:
+            s = torch.linspace(0, 1, n_grid)
+            y, _ = self._eval(d, 0, s.expand(len(d), n_grid))
+            res["fold_tp_nm"] = y[..., self.targets.index("tp_nm")].mean(0).max(-1).values
         lo, hi = tp_range
         for which in ("onset", "end"):
             t = res[f"{which}_tp_nm"]
@@ -373,6 +416,25 @@ class Surrogate:
         return _convert({k: v.reshape(shape) for k, v in res.items()}, as_torch)
 
     def _boundaries(self, d: torch.Tensor, n_grid: int) -> dict:
+        if hasattr(self.model, "landmarks"):
+            return self._landmark_boundaries(d)
+        return self._crossing_boundaries(d, n_grid)
+
+    def _landmark_boundaries(self, d: torch.Tensor) -> dict:
+        """The landmark head's boundaries: mean and spread over the members (the curves are
+        pinned to them, so P(stable) along a branch crosses 0.5 exactly there)."""
+        with torch.inference_mode():
+            lmk = self.model.landmarks(d)  # (K, U, 4)
+        out = {}
+        for which, b in (("onset", 0), ("end", 1)):
+            for t, j in _PINS[b]["targets"].items():
+                out[f"{which}_{t}"] = lmk[..., j].mean(0)
+                out[f"{which}_{t}_std"] = lmk[..., j].std(0, unbiased=False)
+            out[f"{which}_s"] = torch.full((len(d),), _PINS[b]["s"])
+        return out
+
+    def _crossing_boundaries(self, d: torch.Tensor, n_grid: int) -> dict:
+        """Boundaries where the mean P(stable) crosses 0.5 (models without a landmark head)."""
         u = len(d)
         s = torch.linspace(0, 1, n_grid)
         i_tp, i_ds = self.targets.index("tp_nm"), self.targets.index("min_spacing_nm")
@@ -416,9 +478,78 @@ class Surrogate:
             out[f"{which}_tp_nm_std"] = _nanstd(y_own[..., 0])
             out[f"{which}_min_spacing_nm"] = torch.where(nan, torch.full_like(ds_mean, math.nan), ds_mean)
             out[f"{which}_min_spacing_nm_std"] = _nanstd(y_own[..., 1])
-            if b == 0:
-                out["fold_tp_nm"] = y[..., i_tp].mean(0).max(-1).values
         return out
+
+
+# How each branch is pinned to the landmark head: the landmark's position ``s`` and the
+# knots around it (the bump's support), target -> column of LANDMARKS, and whether TP is
+# stationary there (the onset is the fold of the flying branch: dTP/ds = 0).
+_H = 0.01  # half-step of the central difference for dTP/ds at the fold
+_PINS = {0: {"s": FLYING_KNOTS[1], "knots": FLYING_KNOTS, "stationary": True,
+             "targets": {"tp_nm": LANDMARKS.index("onset_tp_nm"),
+                         "min_spacing_nm": LANDMARKS.index("onset_min_spacing_nm")}},
+         1: {"s": CONTACT_KNOTS[1], "knots": CONTACT_KNOTS, "stationary": False,
+             "targets": {"tp_nm": LANDMARKS.index("end_tp_nm"),
+                         "min_spacing_nm": LANDMARKS.index("end_min_spacing_nm")}}}
+for _p in _PINS.values():  # the positions the network is also evaluated at
+    _p["probe"] = [_p["s"], _p["s"] - _H, _p["s"] + _H] if _p["stationary"] else [_p["s"]]
+
+
+_SLOPE_HALF_WIDTH = 0.05  # support of the slope correction around the fold (in branch_frac)
+
+
+def _bump(s: torch.Tensor, knots, at: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(w, v): w = (1 - x^2)^2 with x the distance from ``at`` scaled by the gap to the
+    neighbouring knot on that side (w(at) = 1, w'(at) = 0, w = w' = 0 at the neighbours),
+    and v = (s - at) (1 - y^2)^2 with y = (s - at) / ``_SLOPE_HALF_WIDTH`` (v(at) = 0,
+    v'(at) = 1, zero outside a narrow window, so the slope correction stays local)."""
+    k = list(knots)
+    i = k.index(at)
+    lo = k[i - 1] if i > 0 else at - 1.0
+    hi = k[i + 1] if i < len(k) - 1 else at + 1.0
+    x = torch.where(s < at, (s - at) / (at - lo), (s - at) / (hi - at))
+    w = torch.where(x.abs() < 1, (1 - x**2) ** 2, torch.zeros_like(x))
+    y = (s - at) / _SLOPE_HALF_WIDTH
+    v = torch.where(y.abs() < 1, (s - at) * (1 - y**2) ** 2, torch.zeros_like(y))
+    return w, v
+
+
+def _pin(pin: dict, s, y, logit, lmk, targets):
+    """Pin the members' curves (y (K, U, M + P, T), logit (K, U, M + P); the last P columns
+    are the network at ``pin["probe"]``) to their landmarks lmk (K, U, 4): at the landmark's
+    position TP and d* take the head's values, the stability logit is 0 (P(stable) = 1/2),
+    and on the flying branch dTP/ds = 0 (so the fold is there too).  The corrections are
+    smooth bumps (:func:`_bump`) that vanish at the neighbouring knots of the branch
+    coordinate, so the curves away from the landmark are the network's.  (Only TP and d*
+    together are moved: pinning TP alone at a branch end, where the dataset's TP is known
+    exactly, was tried and made d* at a given TP worse -- it slides the curve along
+    itself.)"""
+    m = s.shape[1]
+    w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
+    y, probe, logit, logit_at = y[:, :, :m].clone(), y[:, :, m:], logit[:, :, :m], logit[:, :, m]
+    logit = logit - logit_at[..., None] * w
+    for t, j in pin["targets"].items():
+        i = targets.index(t)
+        y[..., i] += (lmk[..., j] - probe[:, :, 0, i])[..., None] * w
+        if pin["stationary"] and t == "tp_nm":
+            slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
+            y[..., i] -= slope[..., None] * v
+    return y, logit
+
+
+def _unique_rows(d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(unique rows, inverse) of a float32 design matrix; for up to two columns through one
+    int64 key per row (a 1-D sort: several times faster than ``torch.unique(dim=0)``)."""
+    if not len(d):
+        return d, torch.zeros(0, dtype=torch.long)
+    if d.shape[1] > 2:
+        return torch.unique(d, dim=0, return_inverse=True)
+    bits = d.contiguous().view(torch.int32).to(torch.int64) & 0xFFFFFFFF
+    key = bits[:, 0] if d.shape[1] == 1 else (bits[:, 0] << 32) | bits[:, 1]
+    uk, inv = torch.unique(key, return_inverse=True)
+    first = torch.full((len(uk),), len(d), dtype=torch.long).scatter_reduce(
+        0, inv, torch.arange(len(d)), reduce="amin")
+    return d[first], inv
 
 
 def _secant(lo_s, hi_s, lo_g, hi_g):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from surrogate.data import DEFAULT_TARGETS
-from surrogate.model import BRANCH_INPUTS, BranchDataModule, SurrogateMLP, add_branch_frac
+from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, EquilibriumDataModule, add_branch_frac
+from surrogate.model import SurrogateMLP
 from surrogate.predict import Surrogate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,17 +56,27 @@ def _member(seed, normalization=IDENTITY, **kw):
 
 
 def test_model_forward_backward_shapes():
-    """Reference: the model's contract, one output per target plus a stability logit, and a
-    loss whose gradient reaches every parameter."""
+    """Reference: the model's contract, one output per target plus a stability logit, a
+    landmark head of one output per landmark, and a loss (points + landmarks, a missing
+    landmark left out) whose gradient reaches every parameter."""
+    import warnings
+
     m = _member(0)
     x, y, st = torch.randn(8, N_IN), torch.randn(8, N_T), torch.randint(0, 2, (8,)).float()
     out = m(x)
     assert out.shape == (8, N_T + 1)
-    loss = ((out[:, :-1] - y) ** 2).mean() + torch.nn.functional.binary_cross_entropy_with_logits(out[:, -1], st)
+    lm = torch.randn(5, 4)
+    lm[0, 2] = float("nan")  # a design without an end
+    m._landmark_data = {"train": (torch.randn(5, 2), lm)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log without a trainer
+        loss = m._common_step((x, y, st), "train")
+    assert torch.isfinite(loss)
     loss.backward()
     assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in m.parameters())
     targets, p = m.predict_physical(x)
     assert targets.shape == (8, N_T) and p.shape == (8,) and ((p >= 0) & (p <= 1)).all()
+    assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, 4)
 
 
 def test_branch_frac_is_one_coordinate_per_branch_with_aligned_landmarks():
@@ -77,7 +87,9 @@ def test_branch_frac_is_one_coordinate_per_branch_with_aligned_landmarks():
     from surrogate.data import load_columns
 
     pts, bds, _ = load_columns(DATASET)
-    add_branch_frac(pts, bds)
+    assert "branch_frac" in pts  # a standard derived column
+    again = add_branch_frac(dict(pts), bds)["branch_frac"]
+    np.testing.assert_array_equal(again, pts["branch_frac"])
     f, kind, stable = pts["branch_frac"], pts["branch_kind"], pts["stable"].astype(bool)
     fly = kind == "flying"
     assert np.all(f[fly & stable] <= 0.5) and np.all(f[fly & ~stable] >= 0.5)
@@ -94,7 +106,7 @@ def test_normalization_is_in_the_checkpoint_and_used_on_load(tmp_path):
     alone must un-normalize with exactly those."""
     import lightning as L
 
-    dm = BranchDataModule(str(DATASET), max_designs=6, batch_size=64)
+    dm = EquilibriumDataModule(str(DATASET), max_designs=6, batch_size=64)
     model = SurrogateMLP(hidden=16, layers=2)
     trainer = L.Trainer(max_epochs=1, limit_train_batches=2, limit_val_batches=1, accelerator="cpu", logger=False,
                         enable_progress_bar=False, enable_model_summary=False, default_root_dir=tmp_path)
@@ -179,7 +191,7 @@ def test_boundaries_on_the_analytic_branches(parabola):
     """Reference: ParabolaEnsemble: onset at the fold s = 1/2 (TP = 40 lube, d* = 6), end
     where the contact logit changes sign, s = 0.1 (TP = 9, d* = -1.1); the members share
     their logits, so the TP std is 0 and the d* std is DELTA."""
-    b = parabola.boundaries({"lube_nm": np.array([1.0, 0.5]), "steepness": np.ones(2)})
+    b = parabola.boundaries({"lube_nm": np.array([1.0, 0.5]), "steepness": np.ones(2)}, fold=True)
     np.testing.assert_allclose(b["onset_tp_nm"], [40.0, 20.0], atol=1e-3)
     np.testing.assert_allclose(b["onset_min_spacing_nm"], [6.0, 6.0], atol=1e-3)
     np.testing.assert_allclose(b["end_tp_nm"], [9.0, 9.0], atol=1e-2)
@@ -190,6 +202,44 @@ def test_boundaries_on_the_analytic_branches(parabola):
     # outside tp_range: NaN
     c = parabola.boundaries({"lube_nm": np.array([1.0]), "steepness": np.ones(1)}, tp_range=(0.0, 30.0))
     assert np.isnan(c["onset_tp_nm"][0]) and c["end_tp_nm"][0] == pytest.approx(9.0, abs=1e-2)
+
+
+class PinnedParabola(ParabolaEnsemble):
+    """ParabolaEnsemble with a landmark head whose values differ from the curves': onset
+    TP 40 lube + 0.5 +- 0.1 (members), d* 6.2; end TP 9.3 +- 0.1, d* -1.15."""
+
+    def landmarks(self, d):
+        lube = d[:, 0]
+        rows = [torch.stack([40 * lube + 0.5 + off, torch.full_like(lube, 6.2), torch.full_like(lube, 9.3 + off),
+                             torch.full_like(lube, -1.15)], -1) for off in (0.1, -0.1)]
+        return torch.stack(rows)
+
+
+def test_curves_are_pinned_to_the_landmark_head():
+    """Reference: PinnedParabola in closed form.  At the onset's position (s = 1/2) each
+    member's TP and d* equal its landmark, dTP/ds = 0 there (the fold moves with the
+    onset), P(stable) = 1/2; at s = 0 and 1 (the bump's zeros) the curves are the network's;
+    the boundaries are the landmarks' mean and spread; the end is pinned at s = 0.05."""
+    sur = Surrogate(PinnedParabola(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    c = sur.branch_curves(design, n=401)
+    fly, con = c["flying"], c["contact"]
+    assert fly["tp_nm"][0, 200] == pytest.approx(40.5, abs=1e-4) and fly["min_spacing_nm"][0, 200] == pytest.approx(6.2)
+    assert fly["tp_nm"][0].argmax() == 200 and fly["p_stable"][0, 200] == pytest.approx(0.5, abs=1e-6)
+    assert fly["tp_nm"][0, 0] == pytest.approx(0.0, abs=1e-5) and fly["tp_nm"][0, -1] == pytest.approx(0.0, abs=1e-5)
+    i05 = 20  # s = 0.05 on the 401-point grid
+    assert con["tp_nm"][0, i05] == pytest.approx(9.3, abs=1e-4) and con["p_stable"][0, i05] == pytest.approx(0.5)
+    # beyond the bump: the network's own curve
+    assert con["tp_nm"][0, 300] == pytest.approx(5 + 40 * 0.75, abs=1e-4)
+    b = sur.boundaries(design, fold=True)
+    assert b["onset_tp_nm"][0] == pytest.approx(40.5, abs=1e-5)
+    assert b["onset_tp_nm_std"][0] == pytest.approx(0.1, abs=1e-5)
+    assert b["end_tp_nm"][0] == pytest.approx(9.3, abs=1e-5)
+    assert b["end_min_spacing_nm"][0] == pytest.approx(-1.15)
+    assert b["fold_tp_nm"][0] == pytest.approx(40.5, abs=1e-3)
+    # a rising sweep is on the flying branch up to the pinned onset, then in contact
+    r = sur.stable_state(design, np.array([40.3, 40.7]))
+    np.testing.assert_array_equal(r["branch"], [0, 1])
 
 
 def test_unknown_or_missing_design_parameter_is_a_clear_error(parabola):

@@ -1,0 +1,352 @@
+"""Training, evaluation and the report of the surrogate ensemble (the engine behind
+``python train.py``; see that script for the command line).
+
+* :func:`cli_main` -- LightningCLI over :class:`~surrogate.model.SurrogateMLP` and
+  :class:`~surrogate.data.EquilibriumDataModule` (``fit``/``validate``/``test``/``predict``);
+* :func:`train_ensemble` -- K seeded members, saved as a :class:`~surrogate.predict.Surrogate`,
+  tested on held-out designs, verified with the solver, reported (metrics.json, plots);
+  resumable member by member;
+* :func:`evaluate`, :func:`boundary_errors`, :func:`speed` -- the held-out metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import Callback
+from lightning.pytorch.cli import LightningCLI
+
+from physics._io import atomic_write_text
+from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
+from surrogate.model import SurrogateMLP
+from surrogate.plots import curves_figure
+from surrogate.predict import Surrogate
+from surrogate.verification import SOLVER_TOL_NM, verify
+
+DEFAULT_CONFIG = "configs/default.yaml"
+
+
+class SurrogateCLI(LightningCLI):
+    def add_arguments_to_parser(self, parser):
+        # the model's inputs and targets are the DataModule's
+        parser.link_arguments("data.inputs", "model.inputs")
+        parser.link_arguments("data.targets", "model.targets")
+
+
+def cli_main(args=None, run: bool = True, **kwargs) -> SurrogateCLI:
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    return SurrogateCLI(SurrogateMLP, EquilibriumDataModule, seed_everything_default=0, args=args, run=run,
+                        save_config_kwargs={"overwrite": True}, **kwargs)
+
+
+class EnsembleProgress(Callback):
+    """One tqdm bar over all members' epochs (the main job turns Lightning's per-epoch bar off)."""
+
+    def __init__(self, members: int):
+        self.members, self.bar, self.member, self.done_before = members, None, 0, 0
+
+    def on_fit_start(self, trainer, pl_module):
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.members * trainer.max_epochs, desc="ensemble", unit="epoch", mininterval=2.0)
+
+    def on_train_epoch_end(self, trainer, pl_module):
+        val = trainer.callback_metrics.get("val_loss")
+        self.bar.set_postfix(member=self.member, val_loss=f"{float(val):.4g}" if val is not None else "-",
+                             refresh=False)
+        self.bar.update(1)
+
+    def on_fit_end(self, trainer, pl_module):
+        # a member that stopped early: jump the bar to the next member's start
+        self.done_before += trainer.max_epochs
+        self.bar.n = self.done_before
+        self.bar.refresh()
+        self.member += 1
+
+    def skip(self, epochs: int):
+        """A member already trained (resumed run): advance the bar past it."""
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.members * epochs, desc="ensemble", unit="epoch", mininterval=2.0)
+        self.done_before += epochs
+        self.bar.n = self.done_before
+        self.bar.refresh()
+        self.member += 1
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---------------------------------------------------------------------------------------
+# the main job
+
+
+def _stamp(dataset, config) -> list:
+    """What a finished member depends on besides its arguments: the dataset file (size,
+    modification time) and the config's text."""
+    import hashlib
+
+    f = Path(dataset) / "points.parquet"
+    st = f.stat() if f.exists() else None
+    cfg = Path(config)
+    text = cfg.read_bytes() if cfg.exists() else b""
+    return ([st.st_size, st.st_mtime_ns] if st else []) + [hashlib.sha1(text).hexdigest()[:12]]
+
+
+def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",
+                 extra_args: tuple = (), progress: bool = True) -> tuple[Surrogate, EquilibriumDataModule, dict]:
+    """Train ``members`` members (seeds 0..K-1) with ``config`` (plus LightningCLI
+    ``extra_args`` such as ``--data.path=...``) and save them as a Surrogate in ``out``.
+    A member whose training finished (``out/members/member_K/done.json``, same arguments,
+    config text and dataset file) is not trained again when the same call is repeated.  Returns
+    (the saved-and-reloaded Surrogate, the DataModule, {"train_seconds", "member_test",
+    "member_checkpoints"})."""
+    import logging
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    bar = EnsembleProgress(members) if progress else None
+    # Lightning's per-trainer INFO lines (accelerators, seeds, tips) x K members drown the
+    # progress bar; warnings still show
+    quiet = {n: logging.getLogger(n).level for n in ("lightning.pytorch", "lightning.fabric")}
+    for n in quiet:
+        logging.getLogger(n).setLevel(logging.WARNING)
+    ckpts, member_tests = [], []
+    cli = None
+    for k in range(members):
+        root = out / "members" / f"member_{k}"
+        args = ["--config", config, "--seed_everything", str(k), "--trainer.default_root_dir", str(root), *extra_args]
+        cli = cli_main(args, run=False, trainer_defaults={"enable_progress_bar": False,
+                                                          "callbacks": [bar] if bar else []})
+        stamp = _stamp(cli.datamodule.path, config)
+        done = root / "done.json"
+        rec = json.loads(done.read_text()) if done.exists() else None
+        if rec is not None and rec["args"] == args and rec.get("dataset_stamp") == stamp:
+            if bar:
+                bar.skip(cli.trainer.max_epochs)
+        else:
+            cli.trainer.fit(cli.model, datamodule=cli.datamodule)
+            best = cli.trainer.checkpoint_callback.best_model_path
+            test = {}
+            if len(cli.datamodule.splits["test"]):
+                test = cli.trainer.test(cli.model, datamodule=cli.datamodule, ckpt_path="best", verbose=False)[0]
+            rec = {"args": args, "dataset_stamp": stamp, "checkpoint": best,
+                   "test": {k2: float(v) for k2, v in test.items()}}
+            atomic_write_text(done, json.dumps(rec, indent=1))
+        ckpts.append(rec["checkpoint"])
+        member_tests.append(rec["test"])
+    if bar:
+        bar.close()
+    for n, level in quiet.items():
+        logging.getLogger(n).setLevel(level)
+    dm = cli.datamodule
+    dm.setup()
+    loaded = [SurrogateMLP.load_from_checkpoint(p, map_location="cpu", weights_only=False) for p in ckpts]
+    Surrogate.from_members(loaded, _metadata(dm, config, ckpts)).save(out)
+    info = {"train_seconds": round(time.perf_counter() - t0, 1), "member_test": member_tests,
+            "member_checkpoints": ckpts}
+    return Surrogate.load(out), dm, info  # what was saved
+
+
+def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",
+                   extra_args: tuple = (), plots: int = 4, verify_designs: int = 5, workers: int | None = None) -> dict:
+    """The main job: :func:`fit_ensemble`, then the held-out metrics (:func:`evaluate`),
+    the solver's verification of up to ``verify_designs`` held-out designs (stored in
+    ``out/verify/``, reused by a rerun) and ``out/report`` (metrics.json, plots); returns
+    the metrics."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    sur, dm, info = fit_ensemble(config, members, out, extra_args)
+    if not len(dm.splits["test"]):
+        raise ValueError("the main job reports on held-out designs: test_fraction must be > 0")
+    metrics = evaluate(sur, dm)
+    metrics.update(members=members, **info)
+    ver = None
+    if verify_designs:
+        ids = dm.splits["test"][:verify_designs]
+        t1 = time.perf_counter()
+        ver = verify(sur, _design_table(dm, ids), workers=workers, out_dir=out / "verify")
+        metrics["verification"] = verification_metrics(ver, dm, ids, sur, time.perf_counter() - t1)
+    report = out / "report"
+    report.mkdir(parents=True, exist_ok=True)
+    metrics["plots"] = plot_designs(sur, dm, report, n=plots, verification=ver)
+    metrics["total_seconds"] = round(time.perf_counter() - t0, 1)
+    metrics["targets_met"] = {
+        "min_spacing_mae_le_0.05nm": metrics["test"]["mae_min_spacing_nm"] <= 0.05,
+        "stability_accuracy_ge_0.98": metrics["test"]["stability_accuracy"] >= 0.98,
+        "onset_tp_error_le_0.1nm": metrics["boundaries"]["onset_tp_abs_error_mean_nm"] <= 0.1,
+        "predictions_per_s_ge_1e5": metrics["speed"]["sweep_predictions_per_s"] >= 1e5,
+    }
+    if ver is not None:
+        metrics["targets_met"]["verified_onset_at_solver_precision"] = (
+            metrics["verification"]["verified_vs_dataset_onset_tp_max_nm"] <= 2 * SOLVER_TOL_NM)
+    atomic_write_text(report / "metrics.json", json.dumps(metrics, indent=2))
+    return metrics
+
+
+def verification_metrics(ver, dm: EquilibriumDataModule, ids, sur: Surrogate, seconds: float) -> dict:
+    """The verification's summary, its agreement with the dataset's full traces of the same
+    designs (the reference: both are the solver, the dataset tracing every branch), and the
+    cost against those full traces."""
+    bd, cols = dm.boundaries, dm.columns
+    diffs, full = {"onset": [], "end": []}, []
+    for row, i in zip(ver.rows, ids):
+        for which, kind in (("onset", "flying"), ("end", "contact_down")):
+            r = np.flatnonzero((bd["design_id"] == i) & (bd["branch_kind"] == kind))
+            diffs[which].append(abs(row[f"{which}_tp_nm"] - bd["tp_nm"][r[0]]) if len(r) else np.nan)
+        full.append(int((cols["design_id"] == i).sum()))
+    s = dict(ver.summary)
+    for which in ("onset", "end"):
+        s[f"verified_vs_dataset_{which}_tp_max_nm"] = float(np.nanmax(diffs[which]))
+    s["full_trace_equilibria_per_design"] = float(np.mean(full))
+    s["equilibria_saved_fraction"] = 1 - s["solver_equilibria_per_design"] / s["full_trace_equilibria_per_design"]
+    t = min(_timed(lambda: sur.boundaries(_design_table(dm, ids))) for _ in range(3))
+    s["surrogate_seconds_per_design"] = t / len(ids)
+    s["verify_wall_seconds"] = round(seconds, 1)
+    s["rows"] = [{k: v for k, v in r.items() if k != "pieces"} for r in ver.rows]
+    return s
+
+
+def _metadata(dm: EquilibriumDataModule, config: str, ckpts: list) -> dict:
+    from physics.dataset import PARAMETERS
+
+    cols = dm.columns
+    fixed = {}
+    for p in PARAMETERS:
+        if p != "tp_nm" and p not in dm.inputs and p in cols and np.ptp(cols[p]) == 0:
+            fixed[p] = float(cols[p][0])
+    space = dm.meta.get("design_space", {}).get("parameters", {})
+    return {"dataset": str(dm.path), "config": config, "tp_range": space.get("tp_nm"),
+            "design_space": {k: v for k, v in space.items() if k != "tp_nm"}, "fixed_parameters": fixed,
+            "splits": {k: v.tolist() for k, v in dm.splits.items()}, "branch_coordinate": (
+                "branch_frac: arclength fraction along the flying branch (0 at TP=0) or along the whole contact "
+                "branch (0 at the low-TP end of contact_down, 1 at the top of contact_up)"),
+            "source_checkpoints": ckpts, "solver_space": dm.meta.get("design_space")}
+
+
+def _design_table(dm, ids) -> dict:
+    cols = dm.columns
+    first = [np.flatnonzero(cols["design_id"] == i)[0] for i in ids]
+    return {p: cols[p][first] for p in dm.inputs if p not in BRANCH_COORDINATES}
+
+
+def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:
+    """Held-out metrics: pointwise errors at the dataset's branch positions, the same
+    through the TP inversion (what a user querying a design at a TP gets), stability
+    accuracy both ways, boundaries, speed."""
+    cols, m = dm.columns, dm.masks[split]
+    design = np.stack([cols[c][m] for c in sur.design_parameters], 1)
+    br = cols["branch_contact"][m].astype(int)
+    at = sur.evaluate_points(design, br, cols["branch_frac"][m])
+    res = {"designs": dm.splits[split].tolist(), "points": int(m.sum())}
+    for t in sur.targets:
+        err = np.abs(at[t] - cols[t][m])
+        res[f"mae_{t}"] = float(err.mean())
+        res[f"max_abs_error_{t}"] = float(err.max())
+    stable = cols["stable"][m].astype(bool)
+    res["stability_accuracy"] = float(((at["p_stable"] >= 0.5) == stable).mean())
+    ds_err = np.abs(at["min_spacing_nm"] - cols["min_spacing_nm"][m])
+    for kind in ("flying", "contact_up", "contact_down"):
+        k = cols["branch_kind"][m] == kind
+        res[f"mae_min_spacing_nm_{kind}"] = float(ds_err[k].mean())
+    # through the TP inversion: of the predicted states at the point's TP on its branch,
+    # the one nearest its position (a state the surrogate does not find counts as missed)
+    st = sur.predict({c: cols[c][m] for c in sur.design_parameters}, cols["tp_nm"][m])
+    cand = np.where(st["branch"] == br[:, None], np.abs(st["s"] - cols["branch_frac"][m][:, None]), np.inf)
+    j = cand.argmin(1)
+    found = np.isfinite(cand.min(1))
+    pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
+    res["inverted_found_fraction"] = float(found.mean())
+    res["inverted_mae_min_spacing_nm"] = float(np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m])[found].mean())
+    res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable)[found].mean())
+    out = {split: res, "boundaries": boundary_errors(sur, dm, split), "speed": speed(sur)}
+    return out
+
+
+def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:
+    ids = dm.splits[split]
+    b = sur.boundaries(_design_table(dm, ids), fold=True)
+    bd = dm.boundaries
+    res = {}
+    for which, kind in (("onset", "flying"), ("end", "contact_down")):
+        ref_tp, ref_ds = [], []
+        for i in ids:
+            r = np.flatnonzero((bd["design_id"] == i) & (bd["branch_kind"] == kind))
+            ref_tp.append(bd["tp_nm"][r[0]] if len(r) else np.nan)
+            ref_ds.append(bd["min_spacing_nm"][r[0]] if len(r) else np.nan)
+        e_tp = np.abs(b[f"{which}_tp_nm"] - np.array(ref_tp))
+        e_ds = np.abs(b[f"{which}_min_spacing_nm"] - np.array(ref_ds))
+        res[f"{which}_tp_abs_error_mean_nm"] = float(np.nanmean(e_tp))
+        res[f"{which}_tp_abs_error_max_nm"] = float(np.nanmax(e_tp))
+        res[f"{which}_min_spacing_abs_error_mean_nm"] = float(np.nanmean(e_ds))
+        res[f"{which}_found"] = int(np.isfinite(e_tp).sum())
+        res[f"{which}_per_design"] = [
+            {"design_id": int(i), "dataset_tp_nm": float(t), "predicted_tp_nm": float(pt),
+             "predicted_tp_std_nm": float(ps), "dataset_min_spacing_nm": float(d),
+             "predicted_min_spacing_nm": float(pd)}
+            for i, t, pt, ps, d, pd in zip(ids, ref_tp, b[f"{which}_tp_nm"], b[f"{which}_tp_nm_std"], ref_ds,
+                                           b[f"{which}_min_spacing_nm"])]
+    fold_err = np.abs(b["fold_tp_nm"] - np.array([r["dataset_tp_nm"] for r in res["onset_per_design"]]))
+    res["fold_tp_abs_error_mean_nm"] = float(np.nanmean(fold_err))
+    return res
+
+
+def speed(sur: Surrogate, repeats: int = 3) -> dict:
+    """Predictions (one design at one TP: every state, mean and std) per second."""
+    rng = np.random.default_rng(0)
+    def designs(n):
+        u = rng.random((n, len(sur.design_parameters)))
+        return {c: (0.8 + 0.4 * u[:, i]) for i, c in enumerate(sur.design_parameters)}
+    res = {}
+    # a TP sweep per design: 1000 designs x 100 TPs
+    d = {k: v[:, None] for k, v in designs(1000).items()}
+    tp = np.linspace(0, 45, 100)
+    sur.predict({k: v[:10] for k, v in d.items()}, tp)  # warm-up
+    t = min(_timed(lambda: sur.predict(d, tp)) for _ in range(repeats))
+    res["sweep_predictions_per_s"] = round(1000 * 100 / t)
+    # one TP per design, every design different
+    d1 = designs(5000)
+    tp1 = rng.uniform(0, 45, 5000)
+    t = min(_timed(lambda: sur.predict(d1, tp1)) for _ in range(repeats))
+    res["unique_design_predictions_per_s"] = round(5000 / t)
+    d10k = designs(10000)
+    t = min(_timed(lambda: sur.boundaries(d10k)) for _ in range(repeats))
+    res["boundaries_designs_per_s"] = round(10000 / t)
+    res["threads"] = torch.get_num_threads()
+    return res
+
+
+def _timed(f) -> float:
+    t = time.perf_counter()
+    f()
+    return time.perf_counter() - t
+
+
+def plot_designs(sur: Surrogate, dm: EquilibriumDataModule, folder: Path, n: int = 4, split: str = "test",
+                 verification=None) -> list:
+    """PNG per held-out design: dataset (solver) vs predicted d*(TP), solid stable / dashed
+    unstable, with the dataset's, the predicted and (``verification`` of the same first
+    designs of the split) the verified boundaries and the solver's local traces."""
+    cols = dm.columns
+    ids = dm.splits[split][:n]
+    table = _design_table(dm, ids)
+    curves = sur.branch_curves(table, n=400)
+    bnd = sur.boundaries(table)
+    files = []
+    for j, i in enumerate(ids):
+        branches = []
+        for bid in np.unique(cols["branch_id"][cols["design_id"] == i]):
+            s = np.flatnonzero(cols["branch_id"] == bid)
+            s = s[np.argsort(cols["point_index"][s])]
+            branches.append((cols["tp_nm"][s], cols["min_spacing_nm"][s], cols["stable"][s].astype(bool)))
+        row = verification.rows[j] if verification is not None and j < len(verification.rows) else None
+        title = f"held-out design {i}: " + ", ".join(f"{k} = {table[k][j]:.3f}" for k in table)
+        files.append(curves_figure(folder / f"design_{i:03d}_dstar_vs_tp.png", curves, bnd, j, title, row, branches))
+    return files

@@ -1,0 +1,221 @@
+"""Physics-checked boundaries: the solver verifies the surrogate's predicted onset and end
+of instability, tracing only near them.
+
+:func:`verify` takes a trained :class:`~surrogate.predict.Surrogate` and designs, asks the
+surrogate for each design's onset and end (with their ensemble spread), and runs the
+solver's continuation only near them (:func:`physics.continuation.locate_boundaries`: a few
+warm-started solves carry the state to ``margin`` below the predicted onset / above the
+predicted end, then pseudo-arclength continuation finds the stability change to
+``ContinuationSettings.boundary_tol`` = 0.01 nm in TP).  The answer is the solver's whatever
+the prediction; a good prediction only makes it cheap.  Designs run in parallel (process
+pool or any ``concurrent.futures.Executor``); with ``out_dir`` every finished design is
+stored atomically and a rerun (after an interruption, or with another surrogate) reuses it.
+
+A design is *flagged* when the surrogate was wrong about stability beyond its own stated
+uncertainty: a verified boundary outside the predicted one +- (``flag_sigma`` x std +
+0.01 nm), or a boundary one side finds and the other does not.  Between the predicted and
+the verified onset, a rising-TP sweep is on a state whose stability the surrogate
+misjudged; ``onset_wrong_from_nm`` / ``onset_wrong_to_nm`` give that interval.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+SOLVER_TOL_NM = 0.01  # physics.ContinuationSettings().boundary_tol
+
+
+@dataclass
+class Verification:
+    """Per-design results of :func:`verify` (``rows``: one dict per design, in input order)
+    and a ``summary`` (errors before verification, flags, solver cost)."""
+
+    rows: list[dict]
+    summary: dict = field(default_factory=dict)
+
+    def table(self) -> dict:
+        """Columns (numpy arrays) of the scalar fields of ``rows``."""
+        keys = [k for k, v in self.rows[0].items() if not isinstance(v, (list, dict))] if self.rows else []
+        return {k: np.array([r[k] for r in self.rows]) for k in keys}
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+def solver_space(model) -> dict:
+    """The design space (``physics.dataset.DesignSpace`` dict: slider, grid, fixed values,
+    TP range) the surrogate's training data came from, to solve its designs the same way."""
+    space = model.metadata.get("solver_space")
+    if space is None:
+        path = model.metadata.get("dataset")
+        if path is None or not Path(path).exists():
+            raise ValueError("the surrogate's metadata has no solver_space (and its dataset is not at hand); "
+                             "pass space=... (a physics.dataset.DesignSpace or its dict)")
+        from physics.dataset import read_dataset
+
+        space = read_dataset(path)[2]["design_space"]
+    return dict(space)
+
+
+def _design_rows(model, designs) -> list[dict]:
+    if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):
+        designs = {c: designs[c].to_numpy() for c in designs.columns}
+    if not isinstance(designs, dict):
+        raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
+    if "tp_nm" in designs:
+        raise ValueError("verify takes designs without tp_nm (the boundaries are found along TP)")
+    names = list(model.design_parameters)
+    missing = [c for c in names if c not in designs]
+    if missing:
+        raise ValueError(f"missing design parameter(s) {missing}")
+    cols = np.broadcast_arrays(*[np.asarray(_numpy(designs[c]), dtype=np.float64) for c in names])
+    flat = [c.reshape(-1) for c in cols]
+    for c, v in zip(names, flat):
+        bad = ~np.isfinite(v) | (v <= 0)
+        if bad.any():
+            raise ValueError(f"{c} must be finite and > 0, got {v[bad][0]!r}")
+    return [{c: float(v[i]) for c, v in zip(names, flat)} for i in range(len(flat[0]) if flat else 0)]
+
+
+def _numpy(v):
+    try:
+        import torch
+
+        if isinstance(v, torch.Tensor):
+            return v.detach().cpu().numpy()
+    except ImportError:  # pragma: no cover
+        pass
+    return v
+
+
+def _key(space: dict, design: dict) -> str:
+    blob = json.dumps({"space": space, "design": {k: round(v, 12) for k, v in sorted(design.items())}},
+                      sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm: float = 0.5,
+           flag_sigma: float = 2.0, workers: int | None = None, executor=None, progress: bool = True,
+           out_dir=None) -> Verification:
+    """Verify the surrogate's onset and end of instability for ``designs`` with the solver.
+
+    ``designs``: the design parameters (``model.design_parameters``) as a dict of arrays or
+    a DataFrame (broadcast together; one row per design).  The continuation starts
+    ``max(min_margin_nm, margin_sigma x std)`` before each predicted boundary.  ``space``
+    (default: the surrogate's training design space) says how a design is solved (slider,
+    grid, fixed parameters, TP range).  Returns a :class:`Verification`: per design the
+    predicted boundaries (``predicted_onset_tp_nm``, ``..._std``, ...), the verified ones
+    (``onset_tp_nm``, ``onset_min_spacing_nm``, ``end_...``; NaN where the solver finds
+    none), the surrogate's errors (``onset_tp_error_nm`` = predicted - verified), the
+    ``flagged`` verdict with its ``reason``, and the solver cost (``solver_equilibria``,
+    ``solver_seconds``).
+    """
+    from physics._io import atomic_write_text, run_parallel
+    from physics.dataset import DesignSpace, verify_design
+
+    if space is None:
+        space = solver_space(model)
+    elif isinstance(space, DesignSpace):
+        space = space.to_dict()
+    space = DesignSpace(**space).to_dict()  # validated, normalized
+    fixed = {k: float(v) for k, v in space["parameters"].items() if not isinstance(v, (list, tuple))}
+    tp_lo, tp_hi = (float(v) for v in space["parameters"]["tp_nm"])
+    rows = _design_rows(model, designs)
+    if not rows:
+        return Verification([], {"designs": 0})
+    pred = model.boundaries({c: np.array([r[c] for r in rows]) for c in model.design_parameters},
+                            tp_range=(tp_lo, tp_hi))
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+
+    jobs, results = [], {}
+    for i, r in enumerate(rows):
+        on, en = float(pred["onset_tp_nm"][i]), float(pred["end_tp_nm"][i])
+        sd = np.nanmax([pred["onset_tp_nm_std"][i], pred["end_tp_nm_std"][i], 0.0])
+        margin = max(min_margin_nm, margin_sigma * float(sd))
+        design = {**fixed, **r, "design_id": i}
+        key = _key(space, {**fixed, **r})
+        cached = out / f"verify-{key}.json" if out is not None else None
+        if cached is not None and cached.exists():
+            results[i] = json.loads(cached.read_text(encoding="utf-8"))
+            continue
+        # no predicted onset in range: search the whole range (the solver decides)
+        jobs.append((space, design, on if math.isfinite(on) else tp_hi, en if math.isfinite(en) else tp_lo, margin))
+
+    def store(job, rec):
+        i = int(job[1]["design_id"])
+        results[i] = rec
+        if out is not None:
+            key = _key(space, {k: v for k, v in job[1].items() if k != "design_id"})
+            atomic_write_text(out / f"verify-{key}.json", json.dumps(rec))
+
+    run_parallel(verify_design, jobs, store, executor, workers or min(len(jobs), _cpus()), progress,
+                 desc="verify", total=len(rows), done=len(rows) - len(jobs))
+
+    table = []
+    for i, r in enumerate(rows):
+        rec = results[i]
+        row = dict(r)
+        flags = []
+        for which in ("onset", "end"):
+            p, ps = float(pred[f"{which}_tp_nm"][i]), float(pred[f"{which}_tp_nm_std"][i])
+            row[f"predicted_{which}_tp_nm"], row[f"predicted_{which}_tp_std_nm"] = p, ps
+            row[f"predicted_{which}_min_spacing_nm"] = float(pred[f"{which}_min_spacing_nm"][i])
+            row[f"predicted_{which}_min_spacing_std_nm"] = float(pred[f"{which}_min_spacing_nm_std"][i])
+            v = rec.get(which)
+            vt = float(v["tp_nm"]) if v else math.nan
+            vd = float(v["min_spacing_nm"]) if v else math.nan
+            row[f"{which}_tp_nm"], row[f"{which}_min_spacing_nm"] = vt, vd
+            row[f"{which}_kind"] = v["kind"] if v else ""
+            row[f"{which}_tp_error_nm"] = p - vt
+            row[f"{which}_min_spacing_error_nm"] = float(pred[f"{which}_min_spacing_nm"][i]) - vd
+            if math.isfinite(p) != math.isfinite(vt):
+                flags.append(f"{which}: " + ("predicted, the solver finds none" if math.isfinite(p)
+                                             else "the solver finds one, none predicted"))
+            elif math.isfinite(p) and abs(p - vt) > flag_sigma * (ps if math.isfinite(ps) else 0.0) + SOLVER_TOL_NM:
+                flags.append(f"{which}: off by {p - vt:+.3f} nm (predicted std {ps:.3f} nm)")
+        row["onset_wrong_from_nm"] = float(np.nanmin([row["predicted_onset_tp_nm"], row["onset_tp_nm"]]))
+        row["onset_wrong_to_nm"] = float(np.nanmax([row["predicted_onset_tp_nm"], row["onset_tp_nm"]]))
+        row["flagged"] = bool(flags)
+        row["reason"] = "; ".join(flags)
+        row["solver_equilibria"] = int(rec.get("equilibria", 0))
+        row["solver_seconds"] = float(rec.get("seconds", 0.0))
+        row["messages"] = list(rec.get("messages", []))
+        row["pieces"] = rec.get("pieces", {})
+        table.append(row)
+    return Verification(table, _summary(table))
+
+
+def _summary(rows: list[dict]) -> dict:
+    def stat(key, f):
+        v = np.array([r[key] for r in rows], float)
+        v = v[np.isfinite(v)]
+        return float(f(v)) if len(v) else math.nan
+
+    s = {"designs": len(rows), "flagged": int(sum(r["flagged"] for r in rows)),
+         "onset_verified": int(sum(math.isfinite(r["onset_tp_nm"]) for r in rows)),
+         "end_verified": int(sum(math.isfinite(r["end_tp_nm"]) for r in rows)),
+         "solver_precision_tp_nm": SOLVER_TOL_NM,
+         "solver_equilibria": int(sum(r["solver_equilibria"] for r in rows)),
+         "solver_seconds": float(sum(r["solver_seconds"] for r in rows))}
+    for which in ("onset", "end"):
+        s[f"{which}_tp_abs_error_mean_nm"] = stat(f"{which}_tp_error_nm", lambda v: np.mean(np.abs(v)))
+        s[f"{which}_tp_abs_error_max_nm"] = stat(f"{which}_tp_error_nm", lambda v: np.max(np.abs(v)))
+        s[f"{which}_min_spacing_abs_error_mean_nm"] = stat(f"{which}_min_spacing_error_nm",
+                                                          lambda v: np.mean(np.abs(v)))
+    s["solver_seconds_per_design"] = s["solver_seconds"] / max(1, len(rows))
+    s["solver_equilibria_per_design"] = s["solver_equilibria"] / max(1, len(rows))
+    return s
+
+
+def _cpus() -> int:
+    import os
+
+    return os.cpu_count() or 1

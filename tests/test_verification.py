@@ -1,0 +1,92 @@
+"""Physics verification of predicted boundaries (surrogate.verify).
+
+Reference: the shipped dataset's full traces (``physics.trace_branches`` over the whole
+TP range, every branch) of the same designs on the same grid.  The verification traces
+only near the predictions, from wherever they are, so it must land on the same
+boundaries to the solver's precision (0.01 nm in TP) and cost far fewer equilibria."""
+
+import numpy as np
+import pytest
+
+from physics.dataset import read_dataset
+from surrogate import verify
+
+DATASET = "datasets/femto-small"
+PTS, BDS, META = read_dataset(DATASET)
+
+
+def reference(design_id):
+    def one(kind):
+        r = np.flatnonzero((BDS["design_id"] == design_id) & (BDS["branch_kind"] == kind))[0]
+        return BDS["tp_nm"][r], BDS["min_spacing_nm"][r]
+
+    row = np.flatnonzero(PTS["design_id"] == design_id)[0]
+    return {"lube_nm": PTS["lube_nm"][row], "steepness": PTS["steepness"][row]}, one("flying"), one("contact_down")
+
+
+class FakeSurrogate:
+    """Stands in for a trained surrogate: boundaries given per design (the dataset's,
+    shifted by ``offsets``), with a stated std."""
+
+    design_parameters = ("lube_nm", "steepness")
+
+    def __init__(self, ids, offsets, std=0.05):
+        self.refs = [reference(i) for i in ids]
+        self.offsets, self.std = offsets, std
+        self.metadata = {"solver_space": META["design_space"]}
+
+    def boundaries(self, designs, tp_range=(0.0, 45.0)):
+        out = {}
+        for which, k in (("onset", 1), ("end", 2)):
+            out[f"{which}_tp_nm"] = np.array([r[k][0] + o for r, o in zip(self.refs, self.offsets)])
+            out[f"{which}_min_spacing_nm"] = np.array([r[k][1] for r in self.refs])
+            out[f"{which}_tp_nm_std"] = np.full(len(self.refs), self.std)
+            out[f"{which}_min_spacing_nm_std"] = np.full(len(self.refs), 0.01)
+        return out
+
+
+@pytest.fixture(scope="module")
+def verified(tmp_path_factory):
+    ids = [2, 10]
+    fake = FakeSurrogate(ids, offsets=[0.0, 0.8])  # design 10's prediction is 0.8 nm too high
+    designs = {k: np.array([reference(i)[0][k] for i in ids]) for k in ("lube_nm", "steepness")}
+    out = tmp_path_factory.mktemp("verify")
+    return ids, fake, designs, out, verify(fake, designs, workers=2, progress=False, out_dir=out)
+
+
+def test_verified_boundaries_are_the_full_traces_to_solver_precision(verified):
+    ids, _, _, _, ver = verified
+    t = ver.table()
+    for j, i in enumerate(ids):
+        _, (on_tp, on_ds), (end_tp, end_ds) = reference(i)
+        assert t["onset_tp_nm"][j] == pytest.approx(on_tp, abs=0.01)
+        assert t["onset_min_spacing_nm"][j] == pytest.approx(on_ds, abs=0.01)
+        assert t["end_tp_nm"][j] == pytest.approx(end_tp, abs=0.01)
+        assert t["onset_kind"][j] == "fold" and t["end_kind"][j] == "eigenvalue crossing"
+    np.testing.assert_allclose(t["onset_tp_error_nm"], [0.0, 0.8], atol=0.01)
+
+
+def test_wrong_prediction_is_flagged_and_the_cost_is_a_fraction_of_a_full_trace(verified):
+    ids, _, _, _, ver = verified
+    t = ver.table()
+    assert t["flagged"].tolist() == [False, True] and "onset: off by +0.80" in t["reason"][1]
+    assert t["onset_wrong_from_nm"][1] == pytest.approx(t["onset_tp_nm"][1])
+    assert t["onset_wrong_to_nm"][1] == pytest.approx(t["predicted_onset_tp_nm"][1])
+    full = [int((PTS["design_id"] == i).sum()) for i in ids]
+    assert np.all(t["solver_equilibria"] < 0.5 * np.array(full)), (t["solver_equilibria"], full)
+    assert ver.summary["flagged"] == 1 and ver.summary["solver_seconds"] > 0
+
+
+def test_rerun_reuses_the_stored_designs(verified):
+    _, fake, designs, out, ver = verified
+    again = verify(fake, designs, progress=False, out_dir=out)
+    np.testing.assert_array_equal(again.table()["onset_tp_nm"], ver.table()["onset_tp_nm"])
+    assert len(list(out.glob("verify-*.json"))) == 2
+
+
+def test_bad_design_is_a_clear_error():
+    fake = FakeSurrogate([2], [0.0])
+    with pytest.raises(ValueError, match="steepness must be finite and > 0"):
+        verify(fake, {"lube_nm": [1.0], "steepness": [-1.0]}, progress=False)
+    with pytest.raises(ValueError, match="missing design parameter"):
+        verify(fake, {"lube_nm": [1.0]}, progress=False)
