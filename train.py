@@ -3,9 +3,11 @@
 
     python train.py                                     # the main job: the K-member ensemble on
                                                         # datasets/femto-small, tested on held-out
-                                                        # designs, saved to runs/surrogate/ with a
-                                                        # report (metrics.json, plots) in runs/surrogate/report/
-    python train.py --members 3 --out runs/s3           # options of the main job (python train.py --help)
+                                                        # designs, their boundaries verified with the
+                                                        # solver, saved to runs/surrogate/ with a report
+                                                        # (metrics.json, plots) in runs/surrogate/report/
+    python train.py --members 3 --out runs/s3           # options of the main job (python train.py --help);
+                                                        # rerunning resumes (finished members, verified designs)
     python train.py fit --config configs/default.yaml   # one member through LightningCLI
     python train.py validate|test|predict --config configs/default.yaml --ckpt_path PATH
 
@@ -46,7 +48,8 @@ def main(argv=None) -> None:
     te, bo, sp = metrics["test"], metrics["boundaries"], metrics["speed"]
     print(f"\nheld-out designs {te['designs']}: d* MAE {te['mae_min_spacing_nm']:.4f} nm "
           f"(through the TP inversion {te['inverted_mae_min_spacing_nm']:.4f} nm), "
-          f"stability accuracy {100 * te['stability_accuracy']:.2f} %, onset TP error "
+          f"stability accuracy {100 * te['stability_accuracy']:.2f} % (at the query TP "
+          f"{100 * te['inverted_stability_accuracy']:.2f} %), onset TP error "
           f"{bo['onset_tp_abs_error_mean_nm']:.3f} nm (max {bo['onset_tp_abs_error_max_nm']:.3f}), end TP error "
           f"{bo['end_tp_abs_error_mean_nm']:.3f} nm; {sp['sweep_predictions_per_s']:.3g} predictions/s (TP sweeps), "
           f"{sp['unique_design_predictions_per_s']:.3g}/s (one TP per design)")

@@ -4,7 +4,7 @@ against the number of sweeps.
     python benchmarks/bench_active.py [--members 3] [--max-epochs 150] [--out runs/bench_active]
 
 Pool-based, on the shipped dataset (datasets/femto-small, 32 designs traced by the solver
-on its 81 x 61 grid): every 4th design (ids 0, 4, ..., 28) is held out for testing, the
+on its 81 x 61 grid): a seeded random quarter (8 designs) is held out for testing, the
 other 24 are the pool, in their Sobol order.  *Uniform* trains on the first n of the pool
 (a prefix of a scrambled Sobol sequence is itself a uniform low-discrepancy sample);
 *active* starts from the same first 6 and adds 3 per round, chosen from the rest of the
@@ -12,9 +12,10 @@ pool by the straddle rule of :mod:`surrogate.active` (ensemble disagreement abou
 boundaries, with batch spreading).  A "sweep" is one design traced over the whole TP
 range; using precomputed sweeps keeps the benchmark to minutes, and both samplers pay the
 same price per sweep.  Every training is the real one (:func:`surrogate.training.fit_ensemble`,
-the default config with 3 members), resumable from ``--out``.  Uniform is trained at 6, 12,
-18 and 24 sweeps, active at 6, 9 and 12 (the target: the uniform sampler's final error
-with at most half its sweeps).
+the default config with 3 members; one per distinct design set, resumable from ``--out``).
+Uniform is trained at 6, 12, 18 and 24 sweeps, active from 6 in steps of 3 up to 24; three
+choices of the held-out designs (``--seeds``), curves averaged (the target: the uniform
+sampler's final error with at most half its sweeps).
 
 Writes ``docs/active/active_vs_uniform.json`` and ``.png`` (the figure in the README).
 """
@@ -39,7 +40,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--initial", type=int, default=6)
     ap.add_argument("--batch", type=int, default=3)
     ap.add_argument("--uniform-step", type=int, default=6, help="uniform: every this many sweeps")
-    ap.add_argument("--active-max", type=int, default=12, help="active: up to this many sweeps (half the pool)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of the held-out designs")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench_active"))
     ap.add_argument("--docs", default=str(ROOT / "docs" / "active"))
     a = ap.parse_args(argv)
@@ -47,16 +48,51 @@ def main(argv=None) -> dict:
     import torch
 
     from physics._io import atomic_write_text
+
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    t0 = time.perf_counter()
+    runs = [run_seed(a, seed) for seed in a.seeds]
+    res = {"seeds": a.seeds, "members": a.members, "max_epochs": a.max_epochs, "runs": runs}
+    for key in ("uniform", "active"):
+        sweeps = sorted({r["sweeps"] for run in runs for r in run[key]})
+        res[key] = [{"sweeps": n, "onset_tp_abs_error_mean_nm": float(np.mean(
+            [r["onset_tp_abs_error_mean_nm"] for run in runs for r in run[key] if r["sweeps"] == n]))}
+            for n in sweeps]
+    final = res["uniform"][-1]["onset_tp_abs_error_mean_nm"]
+    reach = next((r["sweeps"] for r in res["active"] if r["onset_tp_abs_error_mean_nm"] <= final), None)
+    res.update(uniform_final_error_nm=final, uniform_sweeps=res["uniform"][-1]["sweeps"],
+               active_sweeps_to_reach_uniform_final=reach,
+               target_met_half_the_sweeps=reach is not None and reach <= res["uniform"][-1]["sweeps"] / 2,
+               seconds=round(time.perf_counter() - t0, 1))
+    docs = Path(a.docs)
+    docs.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(docs / "active_vs_uniform.json", json.dumps(res, indent=1))
+    plot(res, docs / "active_vs_uniform.png")
+    print("sweeps   uniform (nm)   active (nm)   [mean onset-TP error over seeds " + ", ".join(map(str, a.seeds)) + "]")
+    uni = {r["sweeps"]: r["onset_tp_abs_error_mean_nm"] for r in res["uniform"]}
+    act = {r["sweeps"]: r["onset_tp_abs_error_mean_nm"] for r in res["active"]}
+    for n in sorted(set(uni) | set(act)):
+        print(f"{n:6d}   {uni.get(n, float('nan')):12.4f}   {act.get(n, float('nan')):11.4f}")
+    print(f"uniform final error {final:.4f} nm with {res['uniform_sweeps']} sweeps; active reaches it with "
+          f"{reach} sweeps; {res['seconds']:.0f} s; docs: {docs}/active_vs_uniform.(json|png)")
+    return res
+
+
+def run_seed(a, seed: int) -> dict:
+    """Both samplers for one choice of held-out designs."""
+    import hashlib
+
     from physics.dataset import read_dataset
     from surrogate.active import acquisition
     from surrogate.screen import spread_selection
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
-    torch.set_num_threads(min(2, torch.get_num_threads()))
     pts, bds, _ = read_dataset(a.dataset)
     ids = np.unique(pts["design_id"])
-    test = ids[ids % 4 == 0]
-    pool = ids[ids % 4 != 0]
+    # a seeded random quarter (a residue class of a Sobol sequence, e.g. every 4th point,
+    # would sit in one quadrant of the space: pure extrapolation for the pool)
+    test = np.sort(np.random.default_rng(seed).choice(ids, size=len(ids) // 4, replace=False))
+    pool = np.array([i for i in ids if i not in test])
     first = {int(i): np.flatnonzero(pts["design_id"] == i)[0] for i in ids}
     params = ("lube_nm", "steepness")
     design = {p: {int(i): float(pts[p][first[int(i)]]) for i in ids} for p in params}
@@ -68,51 +104,37 @@ def main(argv=None) -> dict:
     def table(sel):
         return {p: np.array([design[p][int(i)] for i in sel]) for p in params}
 
-    def train(name, sel):
-        extra = (f"--data.path={a.dataset}", "--data.test_fraction=0", f"--data.designs={sorted(int(i) for i in sel)}",
+    def train(sel):
+        sel = sorted(int(i) for i in sel)
+        name = "designs_" + hashlib.sha1(str(sel).encode()).hexdigest()[:10]  # one training per design set
+        extra = (f"--data.path={a.dataset}", "--data.test_fraction=0", f"--data.designs={sel}",
                  f"--trainer.max_epochs={a.max_epochs}")
         sur, _, info = fit_ensemble(DEFAULT_CONFIG, a.members, Path(a.out) / name, extra, progress=False)
         b = sur.boundaries(table(test))
         err = np.abs(b["onset_tp_nm"] - np.array([onset[int(i)] for i in test]))
         return sur, {"sweeps": len(sel), "onset_tp_abs_error_mean_nm": float(np.nanmean(err)),
-                     "onset_tp_abs_error_max_nm": float(np.nanmax(err)), "train_seconds": info["train_seconds"]}
+                     "onset_tp_abs_error_max_nm": float(np.nanmax(err)), "designs": sel}
 
-    t0 = time.perf_counter()
-    sizes = list(range(a.initial, len(pool) + 1, a.uniform_step))
     uniform = []
-    for n in sizes:
-        _, rec = train(f"uniform_{n:02d}", pool[:n])
+    for n in range(a.initial, len(pool) + 1, a.uniform_step):
+        _, rec = train(pool[:n])
         uniform.append(rec)
-        print(f"uniform {n:2d} sweeps: onset-TP error {rec['onset_tp_abs_error_mean_nm']:.4f} nm "
+        print(f"seed {seed} uniform {n:2d} sweeps: onset-TP error {rec['onset_tp_abs_error_mean_nm']:.4f} nm "
               f"(max {rec['onset_tp_abs_error_max_nm']:.3f})", flush=True)
     active, chosen = [], list(pool[: a.initial])
     while True:
-        sur, rec = train(f"active_{len(chosen):02d}", chosen)
-        rec["designs"] = [int(i) for i in chosen]
+        sur, rec = train(chosen)
         active.append(rec)
-        print(f"active  {len(chosen):2d} sweeps: onset-TP error {rec['onset_tp_abs_error_mean_nm']:.4f} nm "
+        print(f"seed {seed} active  {len(chosen):2d} sweeps: onset-TP error {rec['onset_tp_abs_error_mean_nm']:.4f} nm "
               f"(max {rec['onset_tp_abs_error_max_nm']:.3f})", flush=True)
         rest = np.array([i for i in pool if i not in chosen])
-        if len(chosen) >= a.active_max or not len(rest):
+        if len(chosen) >= uniform[-1]["sweeps"] or not len(rest):
             break
         cand = table(rest)
         score = acquisition(sur, cand)
         pick = spread_selection(np.stack([cand[p] for p in params], 1), score, min(a.batch, len(rest)))
         chosen += [int(rest[j]) for j in pick]
-    final = uniform[-1]["onset_tp_abs_error_mean_nm"]
-    reach = next((r["sweeps"] for r in active if r["onset_tp_abs_error_mean_nm"] <= final), None)
-    res = {"test_designs": test.tolist(), "pool": pool.tolist(), "members": a.members, "max_epochs": a.max_epochs,
-           "uniform": uniform, "active": active, "uniform_final_error_nm": final,
-           "active_sweeps_to_reach_uniform_final": reach, "uniform_sweeps": uniform[-1]["sweeps"],
-           "target_met_half_the_sweeps": reach is not None and reach <= uniform[-1]["sweeps"] / 2,
-           "seconds": round(time.perf_counter() - t0, 1)}
-    docs = Path(a.docs)
-    docs.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(docs / "active_vs_uniform.json", json.dumps(res, indent=1))
-    plot(res, docs / "active_vs_uniform.png")
-    print(f"uniform final error {final:.4f} nm with {uniform[-1]['sweeps']} sweeps; active reaches it with "
-          f"{reach} sweeps; {res['seconds']:.0f} s; docs: {docs}/active_vs_uniform.(json|png)")
-    return res
+    return {"seed": seed, "test_designs": test.tolist(), "uniform": uniform, "active": active}
 
 
 def plot(res: dict, path) -> None:
@@ -123,15 +145,20 @@ def plot(res: dict, path) -> None:
 
     from physics._io import save_figure
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for key, style, label in (("uniform", "o-", "uniform (Sobol prefix)"), ("active", "s-", "active (straddle)")):
+    fig, ax = plt.subplots(figsize=(6.6, 4.6))
+    for key, style, color, label in (("uniform", "o-", "C0", "uniform (Sobol prefix)"),
+                                     ("active", "s-", "C3", "active (straddle)")):
+        for run in res["runs"]:  # each seed, thin
+            ax.plot([r["sweeps"] for r in run[key]], [r["onset_tp_abs_error_mean_nm"] for r in run[key]], "-",
+                    color=color, lw=0.7, alpha=0.4)
         rows = res[key]
-        ax.plot([r["sweeps"] for r in rows], [r["onset_tp_abs_error_mean_nm"] for r in rows], style, label=label)
+        ax.plot([r["sweeps"] for r in rows], [r["onset_tp_abs_error_mean_nm"] for r in rows], style, color=color,
+                lw=2, label=f"{label}, mean of {len(res['runs'])} test sets")
     ax.axhline(res["uniform_final_error_nm"], color="0.5", ls=":", label="uniform, final")
     ax.set(xlabel="solver sweeps (designs traced)", ylabel="onset-TP error, held-out mean (nm)", yscale="log",
-           title=f"{len(res['test_designs'])} held-out designs, {res['members']}-member ensembles")
+           title=f"8 held-out designs per test set, {res['members']}-member ensembles")
     ax.grid(alpha=0.3, which="both")
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)

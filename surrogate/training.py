@@ -118,6 +118,11 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     quiet = {n: logging.getLogger(n).level for n in ("lightning.pytorch", "lightning.fabric")}
     for n in quiet:
         logging.getLogger(n).setLevel(logging.WARNING)
+    import warnings
+
+    # two notices about Lightning's own dependencies, not about this run
+    warnings.filterwarnings("ignore", message=r".*tensorboardX.*")
+    warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
     ckpts, member_tests = [], []
     cli = None
     for k in range(members):

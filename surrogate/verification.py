@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,14 +85,9 @@ def _design_rows(model, designs) -> list[dict]:
 
 
 def _numpy(v):
-    try:
-        import torch
+    import torch
 
-        if isinstance(v, torch.Tensor):
-            return v.detach().cpu().numpy()
-    except ImportError:  # pragma: no cover
-        pass
-    return v
+    return v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else v
 
 
 def _key(space: dict, design: dict) -> str:
@@ -156,7 +152,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
             key = _key(space, {k: v for k, v in job[1].items() if k != "design_id"})
             atomic_write_text(out / f"verify-{key}.json", json.dumps(rec))
 
-    run_parallel(verify_design, jobs, store, executor, workers or min(len(jobs), _cpus()), progress,
+    run_parallel(verify_design, jobs, store, executor, workers or min(len(jobs), os.cpu_count() or 1), progress,
                  desc="verify", total=len(rows), done=len(rows) - len(jobs))
 
     table = []
@@ -213,9 +209,3 @@ def _summary(rows: list[dict]) -> dict:
     s["solver_seconds_per_design"] = s["solver_seconds"] / max(1, len(rows))
     s["solver_equilibria_per_design"] = s["solver_equilibria"] / max(1, len(rows))
     return s
-
-
-def _cpus() -> int:
-    import os
-
-    return os.cpu_count() or 1
