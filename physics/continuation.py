@@ -508,6 +508,8 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
         return eq
 
     def follow(name, eq, stop):
+        if abs(stop - eq.protrusion_nm) < 1e-9:  # the start is already at the range's end: nothing to follow
+            return None, Branch([eq], [], True, f"the start is at the end of the range (TP = {stop} nm)")
         br = sweep_protrusion(slider, (eq.protrusion_nm, stop), start=eq, settings=settings, max_boundaries=1, **kw)
         out.pieces[name] = br
         out.equilibria += len(br.points)

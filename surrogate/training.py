@@ -139,9 +139,12 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
         else:
             cli.trainer.fit(cli.model, datamodule=cli.datamodule)
             best = cli.trainer.checkpoint_callback.best_model_path
+            if not best:  # no validation ran (max_epochs < check_val_every_n_epoch): keep the final weights
+                best = str(root / "final.ckpt")
+                cli.trainer.save_checkpoint(best)
             test = {}
             if len(cli.datamodule.splits["test"]):
-                test = cli.trainer.test(cli.model, datamodule=cli.datamodule, ckpt_path="best", verbose=False)[0]
+                test = cli.trainer.test(cli.model, datamodule=cli.datamodule, ckpt_path=best, verbose=False)[0]
             rec = {"args": args, "dataset_stamp": stamp, "checkpoint": best,
                    "test": {k2: float(v) for k2, v in test.items()}}
             atomic_write_text(done, json.dumps(rec, indent=1))

@@ -90,3 +90,16 @@ def test_bad_design_is_a_clear_error():
         verify(fake, {"lube_nm": [1.0], "steepness": [-1.0]}, progress=False)
     with pytest.raises(ValueError, match="missing design parameter"):
         verify(fake, {"lube_nm": [1.0]}, progress=False)
+
+
+def test_far_off_guesses_still_give_the_solver_boundaries():
+    """Reference: the dataset's full trace of design 2.  Guesses far past the boundaries
+    (onset 50 nm: beyond the range; end -3 nm: below it) make the chained starts stop
+    where the branch ends and the trace begin there; the boundaries are the same."""
+    from physics.dataset import verify_design
+
+    design, (on_tp, _), (end_tp, _) = reference(2)
+    rec = verify_design(META["design_space"], {"design_id": 2, **design}, 50.0, -3.0, 0.0)
+    assert rec["onset"]["tp_nm"] == pytest.approx(on_tp, abs=0.01)
+    assert rec["end"]["tp_nm"] == pytest.approx(end_tp, abs=0.01)
+    assert any("chained start stopped" in m for m in rec["messages"])
