@@ -230,19 +230,21 @@ def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess:
     """Locate one design's boundaries near guesses (runs in a worker; see
     :func:`physics.continuation.locate_boundaries`).  Returns {"onset": {...} | None,
     "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
-    "equilibria", "seconds", "messages"}; a failure comes back as a message."""
+    "equilibria", "seconds", "messages", "failed"}; an exception comes back as ``failed`` and
+    a message."""
     from .continuation import locate_boundaries
     from .grid import GridSettings
 
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
     rec = {"design_id": design.get("design_id"), "onset": None, "end": None, "pieces": {}, "equilibria": 0,
-           "seconds": 0.0, "messages": []}
+           "seconds": 0.0, "messages": [], "failed": False}
     try:
         slider, cond, ip, steep, tp = _design_inputs(space, design)
         res = locate_boundaries(slider, onset_guess, end_guess, tp, interface=ip, profile=steep, conditions=cond,
                                 grid=GridSettings(**space.grid), margin_nm=margin_nm)
     except Exception as exc:  # record the failure, don't lose the batch
+        rec["failed"] = True
         rec["messages"].append(f"{type(exc).__name__}: {exc}")
         rec["seconds"] = time.perf_counter() - t0
         return rec

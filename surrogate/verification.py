@@ -13,7 +13,8 @@ stored atomically and a rerun (after an interruption, or with another surrogate)
 
 A design is *flagged* when the surrogate was wrong about stability beyond its own stated
 uncertainty: a verified boundary outside the predicted one +- (``flag_sigma`` x std +
-0.01 nm), or a boundary one side finds and the other does not.  Between the predicted and
+0.01 nm), or a boundary one side finds and the other does not; or when the solver itself
+failed on it (``solver_failed``, with the message; not stored, so a rerun tries again).  Between the predicted and
 the verified onset, a rising-TP sweep is on a state whose stability the surrogate
 misjudged; ``onset_wrong_from_nm`` / ``onset_wrong_to_nm`` give that interval.
 """
@@ -148,7 +149,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     def store(job, rec):
         i = int(job[1]["design_id"])
         results[i] = rec
-        if out is not None:
+        if out is not None and not rec.get("failed"):  # a failure is retried by a rerun
             key = _key(space, {k: v for k, v in job[1].items() if k != "design_id"})
             atomic_write_text(out / f"verify-{key}.json", json.dumps(rec))
 
@@ -159,7 +160,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     for i, r in enumerate(rows):
         rec = results[i]
         row = dict(r)
-        flags = []
+        flags = [f"solver failed: {'; '.join(rec.get('messages', []))}"] if rec.get("failed") else []
         for which in ("onset", "end"):
             p, ps = float(pred[f"{which}_tp_nm"][i]), float(pred[f"{which}_tp_nm_std"][i])
             row[f"predicted_{which}_tp_nm"], row[f"predicted_{which}_tp_std_nm"] = p, ps
@@ -172,6 +173,8 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
             row[f"{which}_kind"] = v["kind"] if v else ""
             row[f"{which}_tp_error_nm"] = p - vt
             row[f"{which}_min_spacing_error_nm"] = float(pred[f"{which}_min_spacing_nm"][i]) - vd
+            if rec.get("failed"):
+                continue
             if math.isfinite(p) != math.isfinite(vt):
                 flags.append(f"{which}: " + ("predicted, the solver finds none" if math.isfinite(p)
                                              else "the solver finds one, none predicted"))
@@ -179,6 +182,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
                 flags.append(f"{which}: off by {p - vt:+.3f} nm (predicted std {ps:.3f} nm)")
         row["onset_wrong_from_nm"] = float(np.nanmin([row["predicted_onset_tp_nm"], row["onset_tp_nm"]]))
         row["onset_wrong_to_nm"] = float(np.nanmax([row["predicted_onset_tp_nm"], row["onset_tp_nm"]]))
+        row["solver_failed"] = bool(rec.get("failed"))
         row["flagged"] = bool(flags)
         row["reason"] = "; ".join(flags)
         row["solver_equilibria"] = int(rec.get("equilibria", 0))
@@ -196,6 +200,7 @@ def _summary(rows: list[dict]) -> dict:
         return float(f(v)) if len(v) else math.nan
 
     s = {"designs": len(rows), "flagged": int(sum(r["flagged"] for r in rows)),
+         "solver_failed": int(sum(r["solver_failed"] for r in rows)),
          "onset_verified": int(sum(math.isfinite(r["onset_tp_nm"]) for r in rows)),
          "end_verified": int(sum(math.isfinite(r["end_tp_nm"]) for r in rows)),
          "solver_precision_tp_nm": SOLVER_TOL_NM,

@@ -103,3 +103,15 @@ def test_far_off_guesses_still_give_the_solver_boundaries():
     assert rec["onset"]["tp_nm"] == pytest.approx(on_tp, abs=0.01)
     assert rec["end"]["tp_nm"] == pytest.approx(end_tp, abs=0.01)
     assert any("chained start stopped" in m for m in rec["messages"])
+
+
+def test_solver_failure_is_flagged_not_reported_as_no_boundary(tmp_path):
+    """Reference: a design space naming a slider that does not exist -- every solve fails;
+    the row must say so (not "the solver finds none") and nothing is cached."""
+    fake = FakeSurrogate([2], [0.0])
+    space = {**META["design_space"], "slider": "no-such-slider"}
+    design = {k: np.array([reference(2)[0][k]]) for k in ("lube_nm", "steepness")}
+    ver = verify(fake, design, space=space, workers=1, progress=False, out_dir=tmp_path)
+    row = ver.rows[0]
+    assert row["solver_failed"] and row["flagged"] and row["reason"].startswith("solver failed")
+    assert "finds none" not in row["reason"] and not list(tmp_path.glob("verify-*.json"))
