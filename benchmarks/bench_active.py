@@ -137,7 +137,7 @@ def run_seed(a, seed: int) -> dict:
     return {"seed": seed, "test_designs": test.tolist(), "uniform": uniform, "active": active}
 
 
-def plot(res: dict, path) -> None:
+def plot(res: dict, path, title: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,10 +153,10 @@ def plot(res: dict, path) -> None:
                     color=color, lw=0.7, alpha=0.4)
         rows = res[key]
         ax.plot([r["sweeps"] for r in rows], [r["onset_tp_abs_error_mean_nm"] for r in rows], style, color=color,
-                lw=2, label=f"{label}, mean of {len(res['runs'])} test sets")
+                lw=2, label=f"{label}, mean of {len(res['runs'])} runs")
     ax.axhline(res["uniform_final_error_nm"], color="0.5", ls=":", label="uniform, final")
     ax.set(xlabel="solver sweeps (designs traced)", ylabel="onset-TP error, held-out mean (nm)", yscale="log",
-           title=f"8 held-out designs per test set, {res['members']}-member ensembles")
+           title=title or f"8 held-out designs per test set, {res['members']}-member ensembles")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
