@@ -52,18 +52,9 @@ def main(argv=None) -> dict:
     torch.set_num_threads(min(2, torch.get_num_threads()))
     t0 = time.perf_counter()
     runs = [run_seed(a, seed) for seed in a.seeds]
-    res = {"seeds": a.seeds, "members": a.members, "max_epochs": a.max_epochs, "runs": runs}
-    for key in ("uniform", "active"):
-        sweeps = sorted({r["sweeps"] for run in runs for r in run[key]})
-        res[key] = [{"sweeps": n, "onset_tp_abs_error_mean_nm": float(np.mean(
-            [r["onset_tp_abs_error_mean_nm"] for run in runs for r in run[key] if r["sweeps"] == n]))}
-            for n in sweeps]
-    final = res["uniform"][-1]["onset_tp_abs_error_mean_nm"]
-    reach = next((r["sweeps"] for r in res["active"] if r["onset_tp_abs_error_mean_nm"] <= final), None)
-    res.update(uniform_final_error_nm=final, uniform_sweeps=res["uniform"][-1]["sweeps"],
-               active_sweeps_to_reach_uniform_final=reach,
-               target_met_half_the_sweeps=reach is not None and reach <= res["uniform"][-1]["sweeps"] / 2,
-               seconds=round(time.perf_counter() - t0, 1))
+    res = {"seeds": a.seeds, "members": a.members, "max_epochs": a.max_epochs, **summarize(runs),
+           "seconds": round(time.perf_counter() - t0, 1)}
+    final, reach = res["uniform_final_error_nm"], res["active_sweeps_to_reach_uniform_final"]
     docs = Path(a.docs)
     docs.mkdir(parents=True, exist_ok=True)
     atomic_write_text(docs / "active_vs_uniform.json", json.dumps(res, indent=1))
@@ -75,6 +66,23 @@ def main(argv=None) -> dict:
         print(f"{n:6d}   {uni.get(n, float('nan')):12.4f}   {act.get(n, float('nan')):11.4f}")
     print(f"uniform final error {final:.4f} nm with {res['uniform_sweeps']} sweeps; active reaches it with "
           f"{reach} sweeps; {res['seconds']:.0f} s; docs: {docs}/active_vs_uniform.(json|png)")
+    return res
+
+
+def summarize(runs: list[dict]) -> dict:
+    """Both samplers' curves averaged over runs, the uniform sampler's final error and the
+    sweeps active sampling needs to reach it."""
+    res = {"runs": runs}
+    for key in ("uniform", "active"):
+        sweeps = sorted({r["sweeps"] for run in runs for r in run[key]})
+        res[key] = [{"sweeps": n, "onset_tp_abs_error_mean_nm": float(np.mean(
+            [r["onset_tp_abs_error_mean_nm"] for run in runs for r in run[key] if r["sweeps"] == n]))}
+            for n in sweeps]
+    final = res["uniform"][-1]["onset_tp_abs_error_mean_nm"]
+    n_final = res["uniform"][-1]["sweeps"]
+    reach = next((r["sweeps"] for r in res["active"] if r["onset_tp_abs_error_mean_nm"] <= final), None)
+    res.update(uniform_final_error_nm=final, uniform_sweeps=n_final, active_sweeps_to_reach_uniform_final=reach,
+               target_met_half_the_sweeps=reach is not None and reach <= n_final / 2)
     return res
 
 

@@ -90,21 +90,15 @@ def main(argv=None) -> dict:
             active.append({"sweeps": r["designs"], "onset_tp_abs_error_mean_nm": m, "onset_tp_abs_error_max_nm": mx})
             print(f"seed {seed} active  {r['designs']:2d} sweeps: onset-TP error {m:.4f} nm (max {mx:.3f})", flush=True)
         runs.append({"seed": seed, "uniform": uniform, "active": active})
-    res = {"grid": a.grid, "members": a.members, "seeds": a.seeds, "test_designs": len(tid), "runs": runs}
-    for key in ("uniform", "active"):
-        sweeps = sorted({r["sweeps"] for run in runs for r in run[key]})
-        res[key] = [{"sweeps": n, "onset_tp_abs_error_mean_nm": float(np.mean(
-            [r["onset_tp_abs_error_mean_nm"] for run in runs for r in run[key] if r["sweeps"] == n]))} for n in sweeps]
-    final = res["uniform"][-1]["onset_tp_abs_error_mean_nm"]
-    reach = next((r["sweeps"] for r in res["active"] if r["onset_tp_abs_error_mean_nm"] <= final), None)
-    res.update(uniform_final_error_nm=final, uniform_sweeps=24, active_sweeps_to_reach_uniform_final=reach,
-               target_met_half_the_sweeps=reach is not None and reach <= 12, seconds=round(time.perf_counter() - t0))
+    from bench_active import plot, summarize
+
+    res = {"grid": a.grid, "members": a.members, "seeds": a.seeds, "test_designs": len(tid), **summarize(runs),
+           "seconds": round(time.perf_counter() - t0)}
+    final, reach = res["uniform_final_error_nm"], res["active_sweeps_to_reach_uniform_final"]
     docs = Path(a.docs)
     docs.mkdir(parents=True, exist_ok=True)
     atomic_write_text(docs / "fresh.json", json.dumps(res, indent=1))
-    from bench_active import plot
-
-    plot({**res, "uniform_final_error_nm": final}, docs / "fresh.png",
+    plot(res, docs / "fresh.png",
          title=f"{len(tid)} held-out designs, fresh sweeps on a {a.grid[0]} x {a.grid[1]} grid")
     print(f"uniform final error {final:.4f} nm with 24 sweeps; active reaches it with {reach} sweeps; "
           f"{res['seconds']} s")

@@ -370,6 +370,11 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
     return out
 
 
+def design_key(space: DesignSpace, design: dict) -> tuple:
+    """A design's identity within ``space``: its varied parameters, rounded to 1e-12."""
+    return tuple(round(float(design[k]), 12) for k in space.varied)
+
+
 def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> list[dict]:
     """The extra designs stored in ``out/extra_designs.json``, with ``new`` ones appended
     (validated, numbered after every design so far, duplicates dropped)."""
@@ -379,7 +384,7 @@ def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> lis
         return extra
     varied = space.varied
     fixed = {k: float(v) for k, v in space.parameters.items() if k != "tp_nm" and not isinstance(v, (list, tuple))}
-    seen = {tuple(round(float(d[k]), 12) for k in varied) for d in space.designs() + extra}
+    seen = {design_key(space, d) for d in space.designs() + extra}
     next_id = space.samples + len(extra)
     for d in new:
         unknown = set(d) - set(varied) - {"design_id"}
@@ -392,7 +397,7 @@ def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> lis
             v = float(d[k])
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"extra design {d}: {k} must be finite and > 0, got {v!r}")
-        key = tuple(round(float(d[k]), 12) for k in varied)
+        key = design_key(space, d)
         if key in seen:
             continue
         seen.add(key)

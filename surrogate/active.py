@@ -138,9 +138,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
 
 def _ids_of(space, data: Path, props: list[dict]) -> list[int]:
     """Design ids (in the dataset at ``data``) of the proposed designs."""
-    from physics.dataset import _extra_designs
+    from physics.dataset import _extra_designs, design_key
 
-    every = space.designs() + _extra_designs(space, data, None)
-    names = space.varied
-    index = {tuple(round(float(d[k]), 12) for k in names): d["design_id"] for d in every}
-    return [index[tuple(round(float(p[k]), 12) for k in names)] for p in props]
+    index = {design_key(space, d): d["design_id"] for d in space.designs() + _extra_designs(space, data, None)}
+    return [index[design_key(space, p)] for p in props]

@@ -88,16 +88,19 @@ class EnsembleProgress(Callback):
 # the main job
 
 
-def _stamp(dataset, config) -> list:
-    """What a finished member depends on besides its arguments: the dataset file (size,
-    modification time) and the config's text."""
+def _stamp(dm: EquilibriumDataModule, config) -> str:
+    """What a finished member depends on besides its arguments: the training data it sees
+    (the DataModule's columns, after any design subset) and the config's text -- so a
+    dataset that grew by designs outside the subset does not retrain it."""
     import hashlib
 
-    f = Path(dataset) / "points.parquet"
-    st = f.stat() if f.exists() else None
+    dm.setup()
+    h = hashlib.sha1()
+    for c in (*dm.inputs, *dm.targets, "design_id", "stable"):
+        h.update(np.ascontiguousarray(dm.columns[c]).tobytes())
     cfg = Path(config)
-    text = cfg.read_bytes() if cfg.exists() else b""
-    return ([st.st_size, st.st_mtime_ns] if st else []) + [hashlib.sha1(text).hexdigest()[:12]]
+    h.update(cfg.read_bytes() if cfg.exists() else b"")
+    return h.hexdigest()[:16]
 
 
 def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",
@@ -105,7 +108,7 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     """Train ``members`` members (seeds 0..K-1) with ``config`` (plus LightningCLI
     ``extra_args`` such as ``--data.path=...``) and save them as a Surrogate in ``out``.
     A member whose training finished (``out/members/member_K/done.json``, same arguments,
-    config text and dataset file) is not trained again when the same call is repeated.  Returns
+    config text and training data) is not trained again when the same call is repeated.  Returns
     (the saved-and-reloaded Surrogate, the DataModule, {"train_seconds", "member_test",
     "member_checkpoints"})."""
     import logging
@@ -130,7 +133,7 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
         args = ["--config", config, "--seed_everything", str(k), "--trainer.default_root_dir", str(root), *extra_args]
         cli = cli_main(args, run=False, trainer_defaults={"enable_progress_bar": False,
                                                           "callbacks": [bar] if bar else []})
-        stamp = _stamp(cli.datamodule.path, config)
+        stamp = _stamp(cli.datamodule, config)
         done = root / "done.json"
         rec = json.loads(done.read_text()) if done.exists() else None
         if rec is not None and rec["args"] == args and rec.get("dataset_stamp") == stamp:
