@@ -203,11 +203,10 @@ class Surrogate:
             sel = np.flatnonzero(branch == b)
             if not len(sel):
                 continue
-            y, logit = self._eval(d[sel], b, s[sel, None])
+            mean, std, p = _ensemble_stats(*self._eval(d[sel], b, s[sel, None]))
             for i, t in enumerate(self.targets):
-                out[t][sel] = y[:, :, 0, i].mean(0).numpy()
-                out[f"{t}_std"][sel] = y[:, :, 0, i].std(0, unbiased=False).numpy()
-            out["p_stable"][sel] = torch.sigmoid(logit[:, :, 0]).mean(0).numpy()
+                out[t][sel], out[f"{t}_std"][sel] = mean[:, 0, i].numpy(), std[:, 0, i].numpy()
+            out["p_stable"][sel] = p[:, 0].numpy()
         return out
 
     def branch_curves(self, designs, n: int = 256) -> dict:
@@ -217,12 +216,11 @@ class Surrogate:
         s = torch.linspace(0, 1, n)
         out = {}
         for b, name in enumerate(BRANCHES):
-            y, logit = self._eval(d, b, s.expand(len(d), n))
+            mean, std, p = _ensemble_stats(*self._eval(d, b, s.expand(len(d), n)))
             res = {"s": s}
             for i, t in enumerate(self.targets):
-                res[t] = y[..., i].mean(0).reshape(*shape, n)
-                res[f"{t}_std"] = y[..., i].std(0, unbiased=False).reshape(*shape, n)
-            res["p_stable"] = torch.sigmoid(logit).mean(0).reshape(*shape, n)
+                res[t], res[f"{t}_std"] = mean[..., i].reshape(*shape, n), std[..., i].reshape(*shape, n)
+            res["p_stable"] = p.reshape(*shape, n)
             out[name] = res
         return _convert(out, as_torch)
 
@@ -284,17 +282,16 @@ class Surrogate:
             lo_g, hi_g = g[qi, j], g[qi, j + 1]
             if refine > 0:  # regula falsi on the model, then the ensemble at the root
                 s_star = self._refine(uniq[inv[qi]], b, tp[qi], lo_s, hi_s, lo_g, hi_g, refine)
-                ye, le = self._eval(uniq[inv[qi]], b, s_star[:, None])
-                ye, pe = ye[:, :, 0], torch.sigmoid(le[:, :, 0])  # (K, n, T), (K, n)
-                found_y.append(torch.stack([ye.mean(0), ye.std(0, unbiased=False)], -1))
-                found_p.append(pe.mean(0))
+                mean, std, p = _ensemble_stats(*self._eval(uniq[inv[qi]], b, s_star[:, None]))
+                found_y.append(torch.stack([mean[:, 0], std[:, 0]], -1))
+                found_p.append(p[:, 0])
             else:  # linear interpolation of the grid's ensemble statistics (fastest)
                 s_star = _secant(lo_s, hi_s, lo_g, hi_g)
                 w = ((s_star - lo_s) / (hi_s - lo_s))[:, None]
-                stats = torch.stack([y.mean(0), y.std(0, unbiased=False)], -1)  # (U, M, T, 2)
+                mean, std, pg = _ensemble_stats(y, logit)
+                stats = torch.stack([mean, std], -1)  # (U, M, T, 2)
                 u = inv[qi]
                 found_y.append(stats[u, j] * (1 - w[..., None]) + stats[u, j + 1] * w[..., None])
-                pg = torch.sigmoid(logit).mean(0)
                 found_p.append(pg[u, j] * (1 - w[:, 0]) + pg[u, j + 1] * w[:, 0])
             found_b.append(torch.full_like(qi, b))
             found_s.append(s_star)
@@ -535,6 +532,11 @@ def _pin(pin: dict, s, y, logit, lmk, targets):
             slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
             y[..., i] -= slope[..., None] * v
     return y, logit
+
+
+def _ensemble_stats(y: torch.Tensor, logit: torch.Tensor):
+    """Over the members (dim 0): target means, population stds, mean P(stable)."""
+    return y.mean(0), y.std(0, unbiased=False), torch.sigmoid(logit).mean(0)
 
 
 def _unique_rows(d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -123,7 +123,7 @@ def screen(model, designs: dict, threshold_nm: float | None = None, budget: int 
     approximation) when a threshold is given; ``verified``, ``flagged`` and the verified
     ``onset_tp_nm``, ``onset_min_spacing_nm``, ``end_tp_nm``, ``end_min_spacing_nm`` (NaN
     where not verified); ``selection_rank`` (0 = verified first; -1 = not selected)."""
-    from surrogate.verification import verify
+    from surrogate.verification import design_columns, verify
 
     select = select or ("threshold" if threshold_nm is not None else "uncertain")
     if select not in SELECT_RULES:
@@ -135,10 +135,7 @@ def screen(model, designs: dict, threshold_nm: float | None = None, budget: int 
     if not (isinstance(budget, (int, np.integer)) and budget >= 0):
         raise ValueError(f"budget must be a non-negative integer, got {budget!r}")
     names = list(model.design_parameters)
-    cols = {k: np.asarray(designs[k], float).reshape(-1) for k in names if k in designs}
-    missing = [k for k in names if k not in cols]
-    if missing:
-        raise ValueError(f"missing design parameter(s) {missing}")
+    cols = design_columns(model, designs)
     n = len(next(iter(cols.values())))
     t0 = time.perf_counter()
     b = model.boundaries(cols)

@@ -65,24 +65,33 @@ def solver_space(model) -> dict:
     return dict(space)
 
 
-def _design_rows(model, designs) -> list[dict]:
+def design_columns(model, designs) -> dict:
+    """The surrogate's design parameters from ``designs`` (a dict of arrays or a
+    DataFrame; numpy or torch), broadcast together and flattened to one row per design,
+    as float64 arrays; a clear error for a missing, non-finite or non-positive value."""
     if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):
         designs = {c: designs[c].to_numpy() for c in designs.columns}
     if not isinstance(designs, dict):
         raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
     if "tp_nm" in designs:
-        raise ValueError("verify takes designs without tp_nm (the boundaries are found along TP)")
+        raise ValueError("designs here are without tp_nm (the boundaries are found along TP)")
     names = list(model.design_parameters)
     missing = [c for c in names if c not in designs]
     if missing:
         raise ValueError(f"missing design parameter(s) {missing}")
     cols = np.broadcast_arrays(*[np.asarray(_numpy(designs[c]), dtype=np.float64) for c in names])
-    flat = [c.reshape(-1) for c in cols]
-    for c, v in zip(names, flat):
+    flat = {c: v.reshape(-1) for c, v in zip(names, cols)}
+    for c, v in flat.items():
         bad = ~np.isfinite(v) | (v <= 0)
         if bad.any():
             raise ValueError(f"{c} must be finite and > 0, got {v[bad][0]!r}")
-    return [{c: float(v[i]) for c, v in zip(names, flat)} for i in range(len(flat[0]) if flat else 0)]
+    return flat
+
+
+def _design_rows(model, designs) -> list[dict]:
+    cols = design_columns(model, designs)
+    n = len(next(iter(cols.values()))) if cols else 0
+    return [{c: float(v[i]) for c, v in cols.items()} for i in range(n)]
 
 
 def _numpy(v):
