@@ -91,18 +91,15 @@ class SurrogateMLP(L.LightningModule):
             getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
 
     def setup(self, stage: str) -> None:
+        """Take the DataModule's normalization (always when fitting; otherwise only if the
+        model has none, e.g. testing a checkpoint keeps its own) and its landmark table."""
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if dm is None:
             return
-        if self.hparams.get("normalization") is None and getattr(dm, "normalization", None) is not None:
-            self.set_normalization(dm.normalization)
-        self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
-
-    def on_fit_start(self) -> None:
-        dm = getattr(self.trainer, "datamodule", None)
         nz = getattr(dm, "normalization", None)
-        if nz is not None:
+        if nz is not None and (stage == "fit" or self.hparams.get("normalization") is None):
             self.set_normalization(nz)
+        self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
