@@ -70,14 +70,18 @@ def main(argv=None) -> dict:
 
 
 def summarize(runs: list[dict]) -> dict:
-    """Both samplers' curves averaged over runs, the uniform sampler's final error and the
-    sweeps active sampling needs to reach it."""
+    """Both samplers' curves averaged over runs (the mean error, and the max error where the
+    runs have it), the uniform sampler's final error and the sweeps active sampling needs
+    to reach it."""
     res = {"runs": runs}
     for key in ("uniform", "active"):
         sweeps = sorted({r["sweeps"] for run in runs for r in run[key]})
-        res[key] = [{"sweeps": n, "onset_tp_abs_error_mean_nm": float(np.mean(
-            [r["onset_tp_abs_error_mean_nm"] for run in runs for r in run[key] if r["sweeps"] == n]))}
-            for n in sweeps]
+        res[key] = []
+        for n in sweeps:
+            at = [r for run in runs for r in run[key] if r["sweeps"] == n]
+            res[key].append({"sweeps": n, **{k: float(np.mean([r[k] for r in at])) for k in
+                                             ("onset_tp_abs_error_mean_nm", "onset_tp_abs_error_max_nm")
+                                             if all(k in r for r in at)}})
     final = res["uniform"][-1]["onset_tp_abs_error_mean_nm"]
     n_final = res["uniform"][-1]["sweeps"]
     reach = next((r["sweeps"] for r in res["active"] if r["onset_tp_abs_error_mean_nm"] <= final), None)

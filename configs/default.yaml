@@ -43,3 +43,5 @@ data:
   num_workers: 0
   max_designs: null
   designs: null           # only these design ids (an active learner's selection)
+  val_seed: null          # other validation designs (the ensemble gives member K val_seed K)
+  landmark_degree: 2      # the landmark head's polynomial baseline in the log design (0: MLP only)

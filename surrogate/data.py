@@ -22,6 +22,7 @@ head: they are what a designer asks for first, and a smooth function of the desi
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import lightning as L
@@ -35,7 +36,8 @@ from physics.dataset import read_dataset
 # and the landmark-aligned position along the (joined) branch
 DERIVED = ("branch_contact", "arclength_frac", "branch_frac")
 BRANCH_COORDINATES = DERIVED  # inputs that say where on which branch, not which design
-BRANCH_INPUTS = ("lube_nm", "steepness", "branch_contact", "branch_frac")
+BRANCH_POSITION = ("branch_contact", "branch_frac")  # which branch, where on it
+BRANCH_INPUTS = ("lube_nm", "steepness", *BRANCH_POSITION)
 DEFAULT_INPUTS = BRANCH_INPUTS
 DEFAULT_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
 BRANCHES = ("flying", "contact")
@@ -169,6 +171,51 @@ def landmark_transform(values: np.ndarray) -> np.ndarray:
     return v
 
 
+def poly_terms(n: int, degree: int) -> list[tuple[int, ...]]:
+    """Monomials of ``n`` variables up to ``degree``, as index tuples (``()`` = 1)."""
+    return [c for d in range(degree + 1) for c in itertools.combinations_with_replacement(range(n), d)]
+
+
+def poly_features(z, degree: int):
+    """(..., n) -> (..., n_terms) monomials of :func:`poly_terms` (numpy or torch)."""
+    xp = torch if isinstance(z, torch.Tensor) else np
+    one = xp.ones_like(z[..., 0]) if z.shape[-1] else xp.ones(z.shape[:-1], dtype=z.dtype)
+    cols = []
+    for c in poly_terms(z.shape[-1], degree):
+        col = one
+        for i in c:
+            col = col * z[..., i]
+        cols.append(col)
+    return xp.stack(cols, -1)
+
+
+def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4) -> dict:
+    """Polynomial least-squares fit of each normalized landmark (columns of ``ln``, NaN =
+    none) over the normalized log design ``dn``: the highest degree <= ``max_degree`` with
+    no more terms than designs having that landmark (so 5 designs of three parameters get a
+    linear fit, 10 a full quadratic), a small ridge on all but the constant.  The landmark
+    head learns the residual.  Returns ``l_poly`` (n_terms(max_degree), n_landmarks) and
+    ``l_res`` (the residuals' RMS per landmark, the scale of the head's correction, at least
+    1e-3)."""
+    n_d = dn.shape[1]
+    terms = poly_terms(n_d, max_degree)
+    w = np.zeros((len(terms), ln.shape[1]))
+    res = np.ones(ln.shape[1])
+    for j in range(ln.shape[1]):
+        ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
+        if not ok.any():
+            continue
+        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_d, d)) <= ok.sum())
+        k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
+        f = poly_features(dn[ok], deg)
+        pen = ridge * np.eye(k)
+        pen[0, 0] = 0.0
+        w[:k, j] = np.linalg.solve(f.T @ f + pen, f.T @ ln[ok, j])
+        r = ln[ok, j] - f @ w[:k, j]
+        res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
+    return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist()}
+
+
 def _finite_stat(a: np.ndarray, f, default: float) -> list:
     """Column statistic over the finite entries (``default`` for a column with none, and
     a standard deviation never below 1e-6)."""
@@ -180,29 +227,57 @@ def _finite_stat(a: np.ndarray, f, default: float) -> list:
     return out
 
 
-def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: int) -> dict[str, np.ndarray]:
+def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: int,
+                  val_seed: int | None = None) -> dict[str, np.ndarray]:
     """Seeded split of the unique design ids into train / val / test (each with a positive
-    fraction non-empty when there are at least three designs; a zero fraction: empty)."""
+    fraction non-empty when there are at least three designs; a zero fraction: empty).
+    ``seed`` fixes the test designs; ``val_seed`` (if given) draws the validation designs
+    from the rest with another seed, so that ensemble members can hold out different
+    validation designs while sharing one test set."""
     ids = np.unique(design_ids)
     rng = np.random.default_rng(seed)
     ids = ids[rng.permutation(len(ids))]
     n = len(ids)
     n_test = max(1, int(round(test_fraction * n))) if n >= 3 and test_fraction > 0 else 0
     n_val = max(1, int(round(val_fraction * n))) if n >= 3 and val_fraction > 0 else 0
-    return {"test": np.sort(ids[:n_test]), "val": np.sort(ids[n_test:n_test + n_val]),
-            "train": np.sort(ids[n_test + n_val:])}
+    rest = ids[n_test:]
+    if val_seed is not None:
+        rest = np.sort(rest)
+        rest = rest[np.random.default_rng([seed, val_seed]).permutation(len(rest))]
+    return {"test": np.sort(ids[:n_test]), "val": np.sort(rest[:n_val]), "train": np.sort(rest[n_val:])}
+
+
+def design_parameters(meta: dict) -> list[str]:
+    """The design parameters a dataset varies (besides TP), from its design space."""
+    from physics.dataset import PARAMETERS
+
+    params = (meta.get("design_space") or {}).get("parameters", {})
+    return [k for k in PARAMETERS if k != "tp_nm" and isinstance(params.get(k), (list, tuple))]
+
+
+def model_inputs(design: list[str]) -> tuple[str, ...]:
+    """The surrogate's inputs for these design parameters: the design, then where on which
+    branch (the default inputs are those of ``lube_nm`` and ``steepness``)."""
+    return (*design, *BRANCH_POSITION)
 
 
 class EquilibriumDataModule(L.LightningDataModule):
     """Batches (x, y, stable) of normalized inputs, normalized targets and the stability
     label (0/1) from a dataset folder written by ``python -m physics dataset``.
     ``max_designs`` keeps only the first designs (quick trials); ``designs`` only the
-    designs with these ids (e.g. the ones an active learner has chosen so far)."""
+    designs with these ids (e.g. the ones an active learner has chosen so far);
+    ``val_seed`` draws another set of validation designs (the test designs stay those of
+    ``seed``): the ensemble gives each member its own.  ``landmark_degree``: the highest
+    degree of the polynomial baseline of the landmarks (:func:`landmark_baseline`; the
+    landmark head learns the rest); 0 turns it into a constant, i.e. the head alone."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=DEFAULT_INPUTS, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
-                 num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None):
+                 num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None,
+                 val_seed: int | None = None, landmark_degree: int = 2):
         super().__init__()
+        if not (isinstance(landmark_degree, int) and 0 <= landmark_degree <= 4):
+            raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
         self.save_hyperparameters()
         self.path = Path(path)
         self.inputs, self.targets = tuple(inputs), tuple(targets)
@@ -230,10 +305,14 @@ class EquilibriumDataModule(L.LightningDataModule):
         missing = [c for c in self.inputs + self.targets if c not in pts]
         if missing:
             raise ValueError(f"{self.path}: no column(s) {missing}; available: {sorted(pts)}")
+        ignored = [c for c in design_parameters(meta) if c not in self.inputs]
+        if ignored:  # a surrogate blind to a varied parameter would average over it silently
+            raise ValueError(f"{self.path}: the design space varies {ignored}, which the inputs {list(self.inputs)} "
+                             f"leave out; train with --data.inputs=[{','.join(model_inputs(design_parameters(meta)))}]")
         self.meta, self.boundaries = meta, bounds
         hp = self.hparams
         if self.splits is None:
-            self.splits = split_designs(pts["design_id"], hp.val_fraction, hp.test_fraction, hp.seed)
+            self.splits = split_designs(pts["design_id"], hp.val_fraction, hp.test_fraction, hp.seed, hp.val_seed)
         x = np.stack([pts[c] for c in self.inputs], 1).astype(np.float64)
         y = np.stack([pts[c] for c in self.targets], 1).astype(np.float64)
         stable = pts["stable"].astype(np.float64)
@@ -254,6 +333,10 @@ class EquilibriumDataModule(L.LightningDataModule):
                 "d_mean": _finite_stat(dx[ltr], np.mean, 0.0), "d_std": _finite_stat(dx[ltr], np.std, 1.0),
                 "l_mean": _finite_stat(ly[ltr], np.mean, 0.0), "l_std": _finite_stat(ly[ltr], np.std, 1.0),
             }
+            nz = self.normalization
+            self.normalization.update(landmark_baseline(
+                (dx[ltr] - np.array(nz["d_mean"])) / np.array(nz["d_std"]),
+                (ly[ltr] - np.array(nz["l_mean"])) / np.array(nz["l_std"]), hp.landmark_degree))
         nz = self.normalization
         xn = (x - np.array(nz["x_mean"])) / np.array(nz["x_std"])
         yn = (y - np.array(nz["y_mean"])) / np.array(nz["y_std"])

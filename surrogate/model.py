@@ -13,7 +13,11 @@ onset (TP and d* at the fold of the flying branch, ``branch_frac`` 0.5) and the 
 the contact branch loses stability, ``branch_frac`` 0.05).  They are smooth functions of
 the design, learned from one row per design, much more precisely than the branch network
 can place them along a whole curve; :mod:`surrogate.predict` pins the branch curves to them
-(one network, one set of weights per member, one loss: points + landmarks).
+(one network, one set of weights per member, one loss: points + landmarks).  The head is a
+polynomial least-squares baseline in the log design (fitted in closed form to the member's
+training designs, :func:`surrogate.data.landmark_baseline`; quadratic once there are enough
+designs) plus a small MLP that learns its residual: the onset TP is close to quadratic in
+the log design, which a few designs pin down far better than an MLP alone.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS
+from surrogate.data import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS, poly_features
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -66,13 +70,17 @@ class SurrogateMLP(L.LightningModule):
         n_in, n_out, n_d, n_l = len(self.inputs), len(self.targets), len(self.design_inputs), len(LANDMARKS)
         self.net = mlp(n_in, n_out + 1, hidden, layers, activation)
         self.landmark_net = mlp(n_d, n_l, landmark_hidden, landmark_layers, activation)
+        nn.init.zeros_(self.landmark_net[-1].weight)  # the head starts as the polynomial baseline
+        nn.init.zeros_(self.landmark_net[-1].bias)
         w = torch.ones(n_out) if target_weights is None else torch.tensor(target_weights, dtype=torch.float32)
         self.register_buffer("target_weights", w / w.mean())
         self.register_buffer("landmark_log", torch.tensor(LANDMARK_LOG))
         for name, n in (("x_mean", n_in), ("y_mean", n_out), ("d_mean", n_d), ("l_mean", n_l)):
             self.register_buffer(name, torch.zeros(n))
-        for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l)):
+        for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l), ("l_res", n_l)):
             self.register_buffer(name, torch.ones(n))
+        self.l_poly_degree = 0  # the polynomial baseline of the landmarks (none: a zero constant)
+        self.register_buffer("l_poly", torch.zeros(1, n_l))
         self._landmark_data: dict = {}
         if normalization is not None:
             self.set_normalization(normalization)
@@ -89,6 +97,15 @@ class SurrogateMLP(L.LightningModule):
         self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in nz.items()}
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
             getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
+        if "l_poly" in nz:  # (normalizations from before the baseline have none: the head alone)
+            self.l_poly_degree = int(nz["l_poly_degree"])
+            self.l_poly = torch.tensor(nz["l_poly"], dtype=torch.float32)
+            self.l_res.copy_(torch.tensor(nz["l_res"], dtype=torch.float32))
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale)
+        for k in ("l_poly", "l_res"):
+            checkpoint["state_dict"].setdefault(k, getattr(self, k))
 
     def setup(self, stage: str) -> None:
         """Take the DataModule's normalization (always when fitting; otherwise only if the
@@ -116,8 +133,13 @@ class SurrogateMLP(L.LightningModule):
     def landmarks_physical(self, d: torch.Tensor) -> torch.Tensor:
         """Physical design parameters (N, n_design), columns ``design_inputs`` -> the
         :data:`~surrogate.data.LANDMARKS` (N, 4) in nm."""
-        z = self.landmark_net((torch.log(d) - self.d_mean) / self.d_std) * self.l_std + self.l_mean
+        z = self.landmark_head((torch.log(d) - self.d_mean) / self.d_std) * self.l_std + self.l_mean
         return torch.where(self.landmark_log, torch.exp(z), z)
+
+    def landmark_head(self, zn: torch.Tensor) -> torch.Tensor:
+        """Normalized log design (N, n_design) -> normalized landmarks (N, 4): the polynomial
+        baseline plus the MLP's residual in units of the baseline's residual RMS."""
+        return poly_features(zn, self.l_poly_degree) @ self.l_poly + self.landmark_net(zn) * self.l_res
 
     # -- training -----------------------------------------------------------------------
     def _landmark_loss(self, stage: str):
@@ -128,7 +150,7 @@ class SurrogateMLP(L.LightningModule):
         ok = torch.isfinite(target)
         if not ok.any():
             return None
-        err = torch.where(ok, self.landmark_net(d) - torch.nan_to_num(target), torch.zeros_like(target))
+        err = torch.where(ok, self.landmark_head(d) - torch.nan_to_num(target), torch.zeros_like(target))
         return (err**2).sum() / ok.sum(), err, ok
 
     def _common_step(self, batch, stage: str) -> torch.Tensor:
@@ -229,8 +251,13 @@ class StackedEnsemble(nn.Module):
         self.landmark_net = _Stacked([m.landmark_net for m in members], hp.activation)
         self.design_inputs = members[0].design_inputs
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
-        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
+        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
+        self.l_poly_degree = max(m.l_poly_degree for m in members)
+        n_terms = poly_features(torch.zeros(1, len(self.design_inputs)), self.l_poly_degree).shape[-1]
+        polys = [torch.cat([m.l_poly.detach(), torch.zeros(n_terms - len(m.l_poly), m.l_poly.shape[1])])
+                 for m in members]  # lower degrees first: pad a lower-degree member with zeros
+        self.register_buffer("l_poly", torch.stack(polys))  # (K, n_terms, n_landmarks)
 
     @property
     def k(self) -> int:
@@ -243,6 +270,7 @@ class StackedEnsemble(nn.Module):
         return h[..., :-1] * self.y_std + self.y_mean, h[..., -1]
 
     def landmarks(self, d: torch.Tensor) -> torch.Tensor:
-        z = torch.log(d).unsqueeze(0).expand(self.k, -1, -1)
-        z = self.landmark_net((z - self.d_mean) / self.d_std) * self.l_std + self.l_mean
+        zn = (torch.log(d).unsqueeze(0).expand(self.k, -1, -1) - self.d_mean) / self.d_std
+        ln = torch.bmm(poly_features(zn, self.l_poly_degree), self.l_poly) + self.landmark_net(zn) * self.l_res
+        z = ln * self.l_std + self.l_mean
         return torch.where(self.landmark_log, torch.exp(z), z)

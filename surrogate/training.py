@@ -90,12 +90,17 @@ class EnsembleProgress(Callback):
 
 def _stamp(dm: EquilibriumDataModule, config) -> str:
     """What a finished member depends on besides its arguments: the training data it sees
-    (the DataModule's columns, after any design subset) and the config's text -- so a
-    dataset that grew by designs outside the subset does not retrain it."""
+    (the DataModule's columns, after any design subset; so a dataset that grew by designs
+    outside the subset does not retrain it), the config's text and the source of the model
+    and its DataModule (a changed model is retrained)."""
     import hashlib
+
+    from surrogate import data, model
 
     dm.setup()
     h = hashlib.sha1()
+    for mod in (data, model):
+        h.update(Path(mod.__file__).read_bytes())
     for c in (*dm.inputs, *dm.targets, "design_id", "stable"):
         h.update(np.ascontiguousarray(dm.columns[c]).tobytes())
     cfg = Path(config)
@@ -123,14 +128,21 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
         logging.getLogger(n).setLevel(logging.WARNING)
     import warnings
 
-    # two notices about Lightning's own dependencies, not about this run
-    warnings.filterwarnings("ignore", message=r".*tensorboardX.*")
-    warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
-    ckpts, member_tests = [], []
+    # two notices about Lightning's own dependencies, not about this run; that the arguments
+    # given here take precedence over the calling script's command line (they do, by design);
+    # and that a small training set has fewer batches than the logging interval
+    for message in (r".*tensorboardX.*", r".*LeafSpec.*", r".*LightningCLI's args parameter is intended.*",
+                    r".*number of training batches .* is smaller than the logging interval.*"):
+        warnings.filterwarnings("ignore", message=message)
+    ckpts, member_tests, val_designs = [], [], []
     cli = None
     for k in range(members):
         root = out / "members" / f"member_{k}"
-        args = ["--config", config, "--seed_everything", str(k), "--trainer.default_root_dir", str(root), *extra_args]
+        # each member its own seed and its own validation designs (the test designs are shared):
+        # every non-test design trains most members, and the spread of the ensemble includes
+        # the choice of training designs
+        args = ["--config", config, "--seed_everything", str(k), f"--data.val_seed={k}",
+                "--trainer.default_root_dir", str(root), *extra_args]
         cli = cli_main(args, run=False, trainer_defaults={"enable_progress_bar": False,
                                                           "callbacks": [bar] if bar else []})
         stamp = _stamp(cli.datamodule, config)
@@ -153,6 +165,7 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
             atomic_write_text(done, json.dumps(rec, indent=1))
         ckpts.append(rec["checkpoint"])
         member_tests.append(rec["test"])
+        val_designs.append(cli.datamodule.splits["val"].tolist())
     if bar:
         bar.close()
     for n, level in quiet.items():
@@ -160,7 +173,7 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     dm = cli.datamodule
     dm.setup()
     loaded = [SurrogateMLP.load_from_checkpoint(p, map_location="cpu", weights_only=False) for p in ckpts]
-    Surrogate.from_members(loaded, _metadata(dm, config, ckpts)).save(out)
+    Surrogate.from_members(loaded, {**_metadata(dm, config, ckpts), "val_designs_by_member": val_designs}).save(out)
     info = {"train_seconds": round(time.perf_counter() - t0, 1), "member_test": member_tests,
             "member_checkpoints": ckpts}
     return Surrogate.load(out), dm, info  # what was saved
@@ -236,7 +249,7 @@ def _metadata(dm: EquilibriumDataModule, config: str, ckpts: list) -> dict:
     space = dm.meta.get("design_space", {}).get("parameters", {})
     return {"dataset": str(dm.path), "config": config, "tp_range": space.get("tp_nm"),
             "design_space": {k: v for k, v in space.items() if k != "tp_nm"}, "fixed_parameters": fixed,
-            "splits": {k: v.tolist() for k, v in dm.splits.items()}, "branch_coordinate": (
+            "splits": {"test": dm.splits["test"].tolist()}, "branch_coordinate": (
                 "branch_frac: arclength fraction along the flying branch (0 at TP=0) or along the whole contact "
                 "branch (0 at the low-TP end of contact_down, 1 at the top of contact_up)"),
             "source_checkpoints": ckpts, "solver_space": dm.meta.get("design_space")}

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from physics.dataset import DesignSpace, generate
-from surrogate.data import EquilibriumDataModule, split_designs
+from surrogate.data import EquilibriumDataModule, model_inputs, split_designs
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +23,18 @@ def test_split_is_by_design_and_seeded():
     assert all(np.array_equal(a[k], b[k]) for k in a)
     allids = np.concatenate(list(a.values()))
     assert sorted(allids) == list(range(20)) and len(a["test"]) == 3 and len(a["val"]) == 3
+
+
+def test_val_seed_rotates_validation_designs_but_keeps_the_test_designs():
+    ids = np.repeat(np.arange(20), 7)
+    members = [split_designs(ids, 0.15, 0.15, seed=1, val_seed=k) for k in range(5)]
+    for m in members:
+        assert np.array_equal(m["test"], members[0]["test"])
+        assert sorted(np.concatenate(list(m.values()))) == list(range(20)) and len(m["val"]) == 3
+    # different members hold out different designs: more designs train some member
+    held_by_all = set.intersection(*(set(m["val"]) for m in members))
+    assert len({tuple(m["val"]) for m in members}) > 1 and len(held_by_all) < 3
+    assert np.array_equal(split_designs(ids, 0.15, 0.15, 1, val_seed=2)["val"], members[2]["val"])
 
 
 def test_datamodule_holds_out_whole_designs_and_normalizes_on_train(small_dataset):
@@ -52,3 +64,17 @@ def test_unknown_column_is_a_clear_error(small_dataset):
     dm = EquilibriumDataModule(str(small_dataset), inputs=("lube_nm", "no_such"))
     with pytest.raises(ValueError, match=r"no column\(s\) \['no_such'\]"):
         dm.setup("fit")
+
+
+def test_inputs_blind_to_a_varied_design_parameter_are_a_clear_error(small_dataset):
+    class Varied(EquilibriumDataModule):  # the same data, as if the space also varied sigma
+        def _load(self):
+            pts, bds, meta = super()._load()
+            space = dict(meta["design_space"])
+            space["parameters"] = {**space["parameters"], "sigma_nm": [0.5, 0.8]}
+            return pts, bds, {**meta, "design_space": space}
+
+    with pytest.raises(ValueError, match=r"varies \['sigma_nm'\].*--data.inputs=\[lube_nm,steepness,sigma_nm,"
+                                         r"branch_contact,branch_frac\]"):
+        Varied(str(small_dataset)).setup("fit")
+    Varied(str(small_dataset), inputs=model_inputs(["lube_nm", "steepness", "sigma_nm"])).setup("fit")

@@ -120,15 +120,18 @@ def test_active_loop_grows_the_dataset_and_resumes(tmp_path):
     """Reference: the loop's own bookkeeping -- 3 initial designs plus one round of 2
     proposals gives 5 traced designs, the proposals appear in extra_designs.json with the
     next ids and in the consolidated dataset; rerunning the same command trains and traces
-    nothing new (same log).  A coarse solver grid keeps it to seconds."""
+    nothing new (same log).  Three design parameters: the surrogate takes all three.  A
+    coarse solver grid keeps it to seconds."""
     from physics.dataset import DesignSpace, read_dataset
 
-    space = DesignSpace(name="al", parameters={"tp_nm": [0.0, 45.0], "lube_nm": [0.8, 1.2], "steepness": [0.8, 1.25]},
+    space = DesignSpace(name="al", parameters={"tp_nm": [0.0, 45.0], "lube_nm": [0.8, 1.2], "steepness": [0.8, 1.25],
+                                               "adhesion_energy_j_m2": [0.12, 0.2]},
                         samples=3, grid={"nx": 31, "ny": 25})
     st = ActiveSettings(rounds=1, batch=2, candidates=128, members=2, max_epochs=10)
     out = tmp_path / "al"
     res = run_active(space, out, initial=3, settings=st, workers=2, progress=False)
     assert res["rounds_done"] == 1 and res["designs"] == 5
+    assert Surrogate.load(res["surrogate"]).design_parameters == ("lube_nm", "steepness", "adhesion_energy_j_m2")
     extra = json.loads((out / "dataset" / "extra_designs.json").read_text())
     assert [e["design_id"] for e in extra] == [3, 4]
     pts, _, _ = read_dataset(out / "dataset")

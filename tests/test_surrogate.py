@@ -79,6 +79,66 @@ def test_model_forward_backward_shapes():
     assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, 4)
 
 
+def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
+    """Reference: closed-form polynomials.  A quadratic of three variables (10 terms) is
+    recovered exactly from 12 designs; from 6 designs the fit is linear (4 terms), which
+    recovers a linear function exactly; a design without the landmark (NaN) is left out."""
+    from surrogate.data import landmark_baseline, poly_features
+
+    rng = np.random.default_rng(0)
+    z = rng.uniform(-1.5, 1.5, (12, 3))
+
+    def quad(z):
+        return 0.3 + z[:, 0] - 0.5 * z[:, 1] + 0.2 * z[:, 2] + 0.4 * z[:, 0] * z[:, 1] - 0.3 * z[:, 2] ** 2
+
+    def lin(z):
+        return -0.1 + 0.7 * z[:, 0] + 0.2 * z[:, 1] - 0.4 * z[:, 2]
+
+    ln = np.stack([quad(z), lin(z), quad(z), lin(z)], 1)
+    ln[6:, 1] = np.nan  # landmark 1 exists for 6 designs only
+    b = landmark_baseline(z, ln, max_degree=2)
+    assert np.asarray(b["l_poly"]).shape == (10, 4)
+    zt = rng.uniform(-1.5, 1.5, (50, 3))
+    fit = poly_features(zt, 2) @ np.asarray(b["l_poly"])
+    np.testing.assert_allclose(fit[:, 0], quad(zt), atol=1e-3)  # (the tiny ridge)
+    np.testing.assert_allclose(fit[:, 1], lin(zt), atol=1e-3)
+    assert np.all(np.asarray(b["l_poly"])[4:, 1] == 0)  # linear: no quadratic terms from 6 designs
+    assert b["l_res"][0] == pytest.approx(1e-3)  # an exact fit: the floor of the residual scale
+    six = landmark_baseline(z[:6], ln[:6], max_degree=2)  # a quadratic from 6 designs: its linear LSQ fit
+    f6 = poly_features(z[:6], 1)
+    lsq = np.linalg.lstsq(f6, quad(z[:6]), rcond=None)[0]
+    np.testing.assert_allclose(np.asarray(six["l_poly"])[:4, 0], lsq, atol=1e-3)
+    assert six["l_res"][0] == pytest.approx(np.sqrt(np.mean((quad(z[:6]) - f6 @ lsq) ** 2)), rel=1e-3)
+
+
+def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
+    """Reference: the formula landmark = l_mean + l_std (poly(z) W + l_res MLP(z)), z the
+    normalized log design, log TP.  A fresh member's MLP outputs zero, so it is the
+    baseline alone; the stacked ensemble (members of different baseline degree) equals its
+    members one by one."""
+    from surrogate.data import LANDMARK_LOG, poly_features
+    from surrogate.model import StackedEnsemble
+
+    rng = np.random.default_rng(1)
+    nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": ["a", "b", "c", "d"],
+          "d_mean": [0.1, -0.2], "d_std": [0.5, 2.0], "l_mean": [3.0, 2.5, 2.0, -1.0], "l_std": [0.2, 0.3, 0.1, 0.2]}
+    lin = {**nz, "l_poly_degree": 1, "l_poly": rng.normal(size=(3, 4)).tolist(), "l_res": [0.01] * 4}
+    quad = {**nz, "l_poly_degree": 2, "l_poly": rng.normal(size=(6, 4)).tolist(), "l_res": [0.02] * 4}
+    d = torch.tensor([[0.9, 1.0], [1.1, 0.85], [1.0, 1.2]])
+    m = _member(0, normalization=quad)
+    zn = (np.log(d.numpy()) - np.array(nz["d_mean"])) / np.array(nz["d_std"])
+    expect = (poly_features(zn, 2) @ np.array(quad["l_poly"])) * np.array(nz["l_std"]) + np.array(nz["l_mean"])
+    expect[:, list(LANDMARK_LOG)] = np.exp(expect[:, list(LANDMARK_LOG)])
+    np.testing.assert_allclose(m.landmarks_physical(d).numpy(), expect, rtol=1e-5)
+    members = [_member(1, normalization=lin), m]
+    with torch.no_grad():  # a non-zero residual, so the MLP's share is checked too
+        for mem in members:
+            mem.landmark_net[-1].weight.normal_()
+    stacked = StackedEnsemble(members).landmarks(d)
+    for k, mem in enumerate(members):
+        torch.testing.assert_close(stacked[k], mem.landmarks_physical(d), rtol=1e-5, atol=1e-6)
+
+
 def test_branch_frac_is_one_coordinate_per_branch_with_aligned_landmarks():
     """Reference: the shipped dataset's labels -- along the flying branch stability is lost
     at the fold, which branch_frac puts at 0.5 for every design; on the contact branch
