@@ -249,10 +249,10 @@ def split_designs(design_ids, val_fraction: float, test_fraction: float, seed: i
 
 def design_parameters(meta: dict) -> list[str]:
     """The design parameters a dataset varies (besides TP), from its design space."""
-    from physics.dataset import PARAMETERS
+    from physics.dataset import DesignSpace
 
-    params = (meta.get("design_space") or {}).get("parameters", {})
-    return [k for k in PARAMETERS if k != "tp_nm" and isinstance(params.get(k), (list, tuple))]
+    space = meta.get("design_space")
+    return DesignSpace(**space).varied if space else []
 
 
 def model_inputs(design: list[str]) -> tuple[str, ...]:

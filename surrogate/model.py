@@ -27,7 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS, poly_features
+from surrogate.data import (BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS, poly_features,
+                           poly_terms)
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -254,7 +255,7 @@ class StackedEnsemble(nn.Module):
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
         self.l_poly_degree = max(m.l_poly_degree for m in members)
-        n_terms = poly_features(torch.zeros(1, len(self.design_inputs)), self.l_poly_degree).shape[-1]
+        n_terms = len(poly_terms(len(self.design_inputs), self.l_poly_degree))
         polys = [torch.cat([m.l_poly.detach(), torch.zeros(n_terms - len(m.l_poly), m.l_poly.shape[1])])
                  for m in members]  # lower degrees first: pad a lower-degree member with zeros
         self.register_buffer("l_poly", torch.stack(polys))  # (K, n_terms, n_landmarks)
