@@ -100,7 +100,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
                          "use another folder")
     done_rounds = {e["round"]: e for e in log["rounds"]}
     log["rounds"] = []
-    ranges = {k: tuple(v) for k, v in space.parameters.items() if k != "tp_nm" and isinstance(v, (list, tuple))}
+    ranges = {k: tuple(space.parameters[k]) for k in space.varied}
     generate(space, data, workers=workers, progress=progress)
     ids = [d["design_id"] for d in space.designs()]
     inputs = ",".join(model_inputs(space.varied))

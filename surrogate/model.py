@@ -134,13 +134,11 @@ class SurrogateMLP(L.LightningModule):
     def landmarks_physical(self, d: torch.Tensor) -> torch.Tensor:
         """Physical design parameters (N, n_design), columns ``design_inputs`` -> the
         :data:`~surrogate.data.LANDMARKS` (N, 4) in nm."""
-        z = self.landmark_head((torch.log(d) - self.d_mean) / self.d_std) * self.l_std + self.l_mean
-        return torch.where(self.landmark_log, torch.exp(z), z)
+        return _landmarks_physical(self, torch.log(d))
 
     def landmark_head(self, zn: torch.Tensor) -> torch.Tensor:
-        """Normalized log design (N, n_design) -> normalized landmarks (N, 4): the polynomial
-        baseline plus the MLP's residual in units of the baseline's residual RMS."""
-        return poly_features(zn, self.l_poly_degree) @ self.l_poly + self.landmark_net(zn) * self.l_res
+        """Normalized log design (N, n_design) -> normalized landmarks (N, 4)."""
+        return _landmark_head(self, zn)
 
     # -- training -----------------------------------------------------------------------
     def _landmark_loss(self, stage: str):
@@ -271,7 +269,17 @@ class StackedEnsemble(nn.Module):
         return h[..., :-1] * self.y_std + self.y_mean, h[..., -1]
 
     def landmarks(self, d: torch.Tensor) -> torch.Tensor:
-        zn = (torch.log(d).unsqueeze(0).expand(self.k, -1, -1) - self.d_mean) / self.d_std
-        ln = torch.bmm(poly_features(zn, self.l_poly_degree), self.l_poly) + self.landmark_net(zn) * self.l_res
-        z = ln * self.l_std + self.l_mean
-        return torch.where(self.landmark_log, torch.exp(z), z)
+        return _landmarks_physical(self, torch.log(d).unsqueeze(0).expand(self.k, -1, -1))
+
+
+def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
+    """The landmark head of a member or a stacked ensemble ``m`` (same attribute names):
+    normalized log design (..., n_design) -> normalized landmarks (..., 4), the polynomial
+    baseline plus the MLP's residual in units of the baseline's residual RMS."""
+    return poly_features(zn, m.l_poly_degree) @ m.l_poly + m.landmark_net(zn) * m.l_res
+
+
+def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:
+    """Log design (..., n_design) -> landmarks in nm (..., 4) (TP fitted in log)."""
+    z = _landmark_head(m, (log_d - m.d_mean) / m.d_std) * m.l_std + m.l_mean
+    return torch.where(m.landmark_log, torch.exp(z), z)
