@@ -63,7 +63,6 @@ def main(argv=None) -> dict:
     from physics.dataset import DesignSpace, generate, read_dataset
     from surrogate import Surrogate
     from surrogate.active import ActiveSettings, run_active
-    from surrogate.data import model_inputs
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
     torch.set_num_threads(min(2, torch.get_num_threads()))
@@ -113,8 +112,7 @@ def main(argv=None) -> dict:
         generate(space, data, workers=a.workers, progress=True)
         uniform = []
         for n in steps:
-            extra = (f"--data.path={data}", f"--data.inputs=[{','.join(model_inputs(base.varied))}]",
-                     "--data.test_fraction=0", f"--data.designs={list(range(n))}")
+            extra = (f"--data.path={data}", "--data.test_fraction=0", f"--data.designs={list(range(n))}")
             sur, _, _ = fit_ensemble(DEFAULT_CONFIG, a.members, out / f"uniform_{seed}_{n:02d}", extra, progress=False)
             uniform.append(row(n, sur))
             print(f"seed {seed} uniform {n:2d} sweeps: {_fmt(uniform[-1])}", flush=True)

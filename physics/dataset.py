@@ -429,16 +429,28 @@ def consolidate(out_dir, space: DesignSpace) -> None:
             pq.write_table(table, tmp, compression="zstd")
 
 
+def read_metadata(path) -> dict:
+    """The dataset's metadata (design space, solver settings, ...), decoded, without
+    reading its rows."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not (path / "points.parquet").exists():
+        raise FileNotFoundError(f"{path}: no dataset here (no points.parquet)")
+    meta = {k.decode(): json.loads(v) for k, v in (pq.read_schema(path / "points.parquet").metadata or {}).items()}
+    if meta.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(f"{path}: schema version {meta.get('schema_version')!r}, this reader knows {SCHEMA_VERSION}")
+    return meta
+
+
 def read_dataset(path) -> tuple[dict, dict, dict]:
     """(points, boundaries, metadata): columns as numpy arrays, metadata decoded.  Needs
     only pyarrow (any Parquet reader works on the files)."""
     import pyarrow.parquet as pq
 
     path = Path(path)
+    meta = read_metadata(path)
     pts = pq.read_table(path / "points.parquet")
     bds = pq.read_table(path / "boundaries.parquet")
-    meta = {k.decode(): json.loads(v) for k, v in (pts.schema.metadata or {}).items()}
-    if meta.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema version {meta.get('schema_version')!r}, this reader knows {SCHEMA_VERSION}")
     as_np = lambda t: {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}  # noqa: E731
     return as_np(pts), as_np(bds), meta

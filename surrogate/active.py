@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-from surrogate.data import model_inputs
 from surrogate.screen import sample_designs, spread_selection
 from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
@@ -103,12 +102,11 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
     ranges = {k: tuple(space.parameters[k]) for k in space.varied}
     generate(space, data, workers=workers, progress=progress)
     ids = [d["design_id"] for d in space.designs()]
-    inputs = ",".join(model_inputs(space.varied))
     stopped = "rounds"
     for r in range(settings.rounds + 1):
         t0 = time.perf_counter()
         sur, dm, info = fit_ensemble(settings.config, settings.members, out / f"round_{r}",
-                                     (f"--data.path={data}", f"--data.inputs=[{inputs}]", "--data.test_fraction=0",
+                                     (f"--data.path={data}", "--data.test_fraction=0",
                                       f"--data.designs={ids}",
                                       f"--trainer.max_epochs={settings.max_epochs}"), progress=progress)
         prev = done_rounds.get(r)

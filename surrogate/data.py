@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
-from physics.dataset import read_dataset
+from physics.dataset import read_dataset, read_metadata
 
 # derived columns: 1 on the solid-contact branch, the per-branch arclength fraction (0..1)
 # and the landmark-aligned position along the (joined) branch
@@ -192,8 +192,9 @@ def poly_features(z, degree: int):
 def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4) -> dict:
     """Polynomial least-squares fit of each normalized landmark (columns of ``ln``, NaN =
     none) over the normalized log design ``dn``: the highest degree <= ``max_degree`` with
-    no more terms than designs having that landmark (so 5 designs of three parameters get a
-    linear fit, 10 a full quadratic), a small ridge on all but the constant.  The landmark
+    no more terms (in the inputs that vary) than designs having that landmark (so 5 designs
+    of three parameters get a linear fit, 10 a full quadratic), a small ridge on all but the
+    constant (which also zeroes the terms of a constant input).  The landmark
     head learns the residual.  Returns ``l_poly`` (n_terms(max_degree), n_landmarks) and
     ``l_res`` (the residuals' RMS per landmark, the scale of the head's correction, at least
     1e-3)."""
@@ -205,7 +206,8 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
         ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
         if not ok.any():
             continue
-        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_d, d)) <= ok.sum())
+        n_var = int(np.sum(np.ptp(dn[ok], axis=0) > 0))  # a constant input adds no information
+        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
         k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
         f = poly_features(dn[ok], deg)
         pen = ridge * np.eye(k)
@@ -257,8 +259,17 @@ def design_parameters(meta: dict) -> list[str]:
 
 def model_inputs(design: list[str]) -> tuple[str, ...]:
     """The surrogate's inputs for these design parameters: the design, then where on which
-    branch (the default inputs are those of ``lube_nm`` and ``steepness``)."""
+    branch."""
     return (*design, *BRANCH_POSITION)
+
+
+def default_inputs(path) -> tuple[str, ...]:
+    """The inputs of a surrogate of the dataset at ``path``: :func:`model_inputs` of the
+    design parameters its design space varies (:data:`DEFAULT_INPUTS` if it has no design
+    space or there is no dataset there yet)."""
+    path = Path(path)
+    varied = design_parameters(read_metadata(path)) if (path / "points.parquet").exists() else []
+    return model_inputs(varied) if varied else DEFAULT_INPUTS
 
 
 class EquilibriumDataModule(L.LightningDataModule):
@@ -269,18 +280,22 @@ class EquilibriumDataModule(L.LightningDataModule):
     ``val_seed`` draws another set of validation designs (the test designs stay those of
     ``seed``): the ensemble gives each member its own.  ``landmark_degree``: the highest
     degree of the polynomial baseline of the landmarks (:func:`landmark_baseline`; the
-    landmark head learns the rest); 0 turns it into a constant, i.e. the head alone."""
+    landmark head learns the rest); 0 turns it into a constant, i.e. the head alone.
+    ``inputs``: the model's inputs; by default the design parameters the dataset's design
+    space varies, then where on which branch (:func:`model_inputs`)."""
 
-    def __init__(self, path: str = "datasets/femto-small", inputs=DEFAULT_INPUTS, targets=DEFAULT_TARGETS,
+    def __init__(self, path: str = "datasets/femto-small", inputs=None, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
                  num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None,
                  val_seed: int | None = None, landmark_degree: int = 2):
         super().__init__()
         if not (isinstance(landmark_degree, int) and 0 <= landmark_degree <= 4):
             raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
-        self.save_hyperparameters()
+        # the model's hparams record the inputs and targets (the CLI links them to these)
+        self.save_hyperparameters(ignore=["inputs", "targets"])
         self.path = Path(path)
-        self.inputs, self.targets = tuple(inputs), tuple(targets)
+        self.inputs = tuple(default_inputs(path) if inputs is None else inputs)
+        self.targets = tuple(targets)
         self.normalization: dict | None = None
         self.splits: dict | None = None
         self._data: dict = {}

@@ -426,7 +426,7 @@ class Surrogate:
         for which, b in (("onset", 0), ("end", 1)):
             for t, j in _PINS[b]["targets"].items():
                 out[f"{which}_{t}"] = lmk[..., j].mean(0)
-                out[f"{which}_{t}_std"] = lmk[..., j].std(0, unbiased=False)
+                out[f"{which}_{t}_std"] = _pop_std(lmk[..., j])
             out[f"{which}_s"] = torch.full((len(d),), _PINS[b]["s"])
         return out
 
@@ -536,7 +536,13 @@ def _pin(pin: dict, s, y, logit, lmk, targets):
 
 def _ensemble_stats(y: torch.Tensor, logit: torch.Tensor):
     """Over the members (dim 0): target means, population stds, mean P(stable)."""
-    return y.mean(0), y.std(0, unbiased=False), torch.sigmoid(logit).mean(0)
+    return y.mean(0), _pop_std(y), torch.sigmoid(logit).mean(0)
+
+
+def _pop_std(x: torch.Tensor) -> torch.Tensor:
+    """Population std over the members (dim 0); 0 for a one-member ensemble (torch's own
+    warns there)."""
+    return (x - x.mean(0)).square().mean(0).sqrt()
 
 
 def _unique_rows(d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

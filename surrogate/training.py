@@ -32,9 +32,10 @@ DEFAULT_CONFIG = "configs/default.yaml"
 
 class SurrogateCLI(LightningCLI):
     def add_arguments_to_parser(self, parser):
-        # the model's inputs and targets are the DataModule's
-        parser.link_arguments("data.inputs", "model.inputs")
-        parser.link_arguments("data.targets", "model.targets")
+        # the model's inputs and targets are the DataModule's (its default inputs come from
+        # the dataset, so the link is made once the DataModule exists)
+        for k in ("inputs", "targets"):
+            parser.link_arguments(f"data.{k}", f"model.{k}", compute_fn=list, apply_on="instantiate")
 
 
 def cli_main(args=None, run: bool = True, **kwargs) -> SurrogateCLI:

@@ -78,3 +78,25 @@ def test_inputs_blind_to_a_varied_design_parameter_are_a_clear_error(small_datas
                                          r"branch_contact,branch_frac\]"):
         Varied(str(small_dataset)).setup("fit")
     Varied(str(small_dataset), inputs=model_inputs(["lube_nm", "steepness", "sigma_nm"])).setup("fit")
+
+
+def test_default_inputs_are_the_parameters_the_dataset_varies(small_dataset, tmp_path):
+    """A dataset whose design space also varies sigma (its metadata rewritten) trains on
+    sigma too without being told; the shipped two-parameter default stays lube, steepness."""
+    import json
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    assert EquilibriumDataModule(str(small_dataset)).inputs == model_inputs(["lube_nm", "steepness"])
+    three = tmp_path / "three"
+    shutil.copytree(small_dataset, three)
+    table = pq.read_table(three / "points.parquet")
+    meta = {k.decode(): json.loads(v) for k, v in table.schema.metadata.items()}
+    meta["design_space"]["parameters"]["sigma_nm"] = [0.5, 0.8]
+    pq.write_table(table.replace_schema_metadata({k: json.dumps(v) for k, v in meta.items()}),
+                   three / "points.parquet")
+    dm = EquilibriumDataModule(str(three))
+    assert dm.inputs == model_inputs(["lube_nm", "steepness", "sigma_nm"])
+    dm.setup("fit")  # and it trains (sigma constant in these rows: normalized to 0)
+    assert dm.normalization["design_inputs"] == ["lube_nm", "steepness", "sigma_nm"]

@@ -109,6 +109,14 @@ def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
     lsq = np.linalg.lstsq(f6, quad(z[:6]), rcond=None)[0]
     np.testing.assert_allclose(np.asarray(six["l_poly"])[:4, 0], lsq, atol=1e-3)
     assert six["l_res"][0] == pytest.approx(np.sqrt(np.mean((quad(z[:6]) - f6 @ lsq) ** 2)), rel=1e-3)
+    # a constant third input (a fixed parameter listed as an input) does not count: 8 designs
+    # of two varying parameters get the full quadratic (6 terms; counting the constant input's
+    # terms too, 10 > 8, would make it linear), exact at new points
+    z2 = np.concatenate([z[:8, :2], np.zeros((8, 1))], 1)
+    q2 = quad(z2)[:, None].repeat(4, 1)
+    c = landmark_baseline(z2, q2, max_degree=2)
+    zt2 = np.concatenate([zt[:, :2], np.zeros((50, 1))], 1)
+    np.testing.assert_allclose(poly_features(zt2, 2) @ np.asarray(c["l_poly"])[:, 0], quad(zt2), atol=1e-3)
 
 
 def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
