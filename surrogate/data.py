@@ -41,9 +41,19 @@ BRANCH_INPUTS = ("lube_nm", "steepness", *BRANCH_POSITION)
 DEFAULT_INPUTS = BRANCH_INPUTS
 DEFAULT_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
 BRANCHES = ("flying", "contact")
-# the boundaries learned per design, and which are fitted in log (TP > 0 at both)
-LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm")
-LANDMARK_LOG = (True, False, True, False)
+# the points learned per design, and which are fitted in log (TP > 0 at onset and end): the
+# boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
+# in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
+# of the TP range, e.g. the fly height with the heater off; top: the contact state at the
+# top of the range), to which the branch curves are pinned
+LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
+             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm")
+LANDMARK_LOG = (True, False, True, False, False, False, False, False)
+# the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
+# polynomial baseline alone (a quadratic in the log design misses the shipped designs'
+# start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
+# the boundaries' only
+LANDMARK_RESIDUAL = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm")
 
 
 # where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
@@ -145,9 +155,11 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
 
 
 def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
-    """One row per design of ``pts``: ``design_id``, the design ``parameters`` and the
-    :data:`LANDMARKS` from the dataset's boundaries (the first loss of stability on the
-    flying branch, and on ``contact_down``); NaN where a design has none."""
+    """One row per design of ``pts`` (with ``branch_frac``): ``design_id``, the design
+    ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
+    of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
+    the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
+    ``branch_frac`` 1).  NaN where a design has none."""
     ids = np.unique(pts["design_id"])
     first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
     out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
@@ -159,11 +171,19 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
             if len(r):
                 tp[j], ds[j] = bounds["tp_nm"][r[0]], bounds["min_spacing_nm"][r[0]]
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    for which, kind, pick in (("start", "flying", np.argmin), ("top", "contact_up", np.argmax)):
+        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
+        for j, i in enumerate(ids):
+            r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == kind))
+            if len(r):
+                k = r[pick(pts["branch_frac"][r])]
+                tp[j], ds[j] = pts["tp_nm"][k], pts["min_spacing_nm"][k]
+        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
     return out
 
 
 def landmark_transform(values: np.ndarray) -> np.ndarray:
-    """(..., 4) landmarks -> the space they are fitted in (log TP)."""
+    """(..., n_landmarks) landmarks -> the space they are fitted in (log TP at onset and end)."""
     v = np.array(values, dtype=np.float64, copy=True)
     for i, lg in enumerate(LANDMARK_LOG):
         if lg:

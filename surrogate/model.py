@@ -27,7 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import (BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARKS, poly_features,
+from surrogate.data import (BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARK_RESIDUAL,
+                           LANDMARKS, poly_features,
                            poly_terms)
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
@@ -49,8 +50,10 @@ class SurrogateMLP(L.LightningModule):
 
     Loss = mean squared error of the normalized targets (optionally weighted per target)
     + ``stability_weight`` x binary cross-entropy of the stability logit
-    + ``landmark_weight`` x mean squared error of the normalized landmarks of every design
-    of the split (the DataModule's ``landmarks``; a design without a boundary is left out).
+    + ``landmark_weight`` x mean squared error of the normalized boundary landmarks
+    (:data:`~surrogate.data.LANDMARK_RESIDUAL`) of every design of the split (the
+    DataModule's ``landmarks``; a design without a boundary is left out); the sweep-end
+    landmarks are their polynomial baseline.
     The DataModule's normalization is kept in ``hparams.normalization`` (and in buffers),
     so a checkpoint alone can un-normalize (:meth:`predict_physical`,
     :meth:`landmarks_physical`)."""
@@ -68,14 +71,22 @@ class SurrogateMLP(L.LightningModule):
             raise ValueError(f"scheduler must be 'cosine', 'plateau' or 'none', got {scheduler!r}")
         self.inputs, self.targets = tuple(inputs), tuple(targets)
         self.design_inputs = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
-        n_in, n_out, n_d, n_l = len(self.inputs), len(self.targets), len(self.design_inputs), len(LANDMARKS)
+        # the landmarks (a checkpoint of an earlier version may have fewer: its normalization names them)
+        self.landmark_names = tuple((normalization or {}).get("landmarks", LANDMARKS))
+        unknown = [c for c in self.landmark_names if c not in LANDMARKS]
+        if unknown:
+            raise ValueError(f"unknown landmark(s) {unknown}; known: {list(LANDMARKS)}")
+        n_in, n_out, n_d, n_l = len(self.inputs), len(self.targets), len(self.design_inputs), len(self.landmark_names)
         self.net = mlp(n_in, n_out + 1, hidden, layers, activation)
-        self.landmark_net = mlp(n_d, n_l, landmark_hidden, landmark_layers, activation)
+        with torch.random.fork_rng():  # the point network's training does not hinge on the head's size
+            self.landmark_net = mlp(n_d, n_l, landmark_hidden, landmark_layers, activation)
         nn.init.zeros_(self.landmark_net[-1].weight)  # the head starts as the polynomial baseline
         nn.init.zeros_(self.landmark_net[-1].bias)
         w = torch.ones(n_out) if target_weights is None else torch.tensor(target_weights, dtype=torch.float32)
         self.register_buffer("target_weights", w / w.mean())
-        self.register_buffer("landmark_log", torch.tensor(LANDMARK_LOG))
+        self.register_buffer("landmark_log", torch.tensor([LANDMARK_LOG[LANDMARKS.index(c)]
+                                                           for c in self.landmark_names]))
+        self.register_buffer("landmark_residual", torch.tensor([c in LANDMARK_RESIDUAL for c in self.landmark_names]))
         for name, n in (("x_mean", n_in), ("y_mean", n_out), ("d_mean", n_d), ("l_mean", n_l)):
             self.register_buffer(name, torch.zeros(n))
         for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l), ("l_res", n_l)):
@@ -92,9 +103,13 @@ class SurrogateMLP(L.LightningModule):
             raise ValueError(f"normalization is for inputs {nz['inputs']} / targets {nz['targets']}, "
                              f"the model has {list(self.inputs)} / {list(self.targets)}")
         if "d_mean" not in nz:  # an identity landmark normalization (hand-made normalizations in tests)
-            nz = {**nz, "design_inputs": list(self.design_inputs), "landmarks": list(LANDMARKS),
+            n_l = len(self.landmark_names)
+            nz = {**nz, "design_inputs": list(self.design_inputs), "landmarks": list(self.landmark_names),
                   "d_mean": [0.0] * len(self.design_inputs), "d_std": [1.0] * len(self.design_inputs),
-                  "l_mean": [0.0] * len(LANDMARKS), "l_std": [1.0] * len(LANDMARKS)}
+                  "l_mean": [0.0] * n_l, "l_std": [1.0] * n_l}
+        if list(nz["landmarks"]) != list(self.landmark_names):
+            raise ValueError(f"normalization is for landmarks {nz['landmarks']}, the model has "
+                             f"{list(self.landmark_names)}")
         self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in nz.items()}
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
             getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
@@ -104,8 +119,9 @@ class SurrogateMLP(L.LightningModule):
             self.l_res.copy_(torch.tensor(nz["l_res"], dtype=torch.float32))
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale)
-        for k in ("l_poly", "l_res"):
+        # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale);
+        # from before the sweep-end landmarks: every landmark has a learned residual
+        for k in ("l_poly", "l_res", "landmark_residual"):
             checkpoint["state_dict"].setdefault(k, getattr(self, k))
 
     def setup(self, stage: str) -> None:
@@ -133,11 +149,11 @@ class SurrogateMLP(L.LightningModule):
     @torch.no_grad()
     def landmarks_physical(self, d: torch.Tensor) -> torch.Tensor:
         """Physical design parameters (N, n_design), columns ``design_inputs`` -> the
-        :data:`~surrogate.data.LANDMARKS` (N, 4) in nm."""
+        :data:`~surrogate.data.LANDMARKS` (N, n_landmarks) in nm."""
         return _landmarks_physical(self, torch.log(d))
 
     def landmark_head(self, zn: torch.Tensor) -> torch.Tensor:
-        """Normalized log design (N, n_design) -> normalized landmarks (N, 4)."""
+        """Normalized log design (N, n_design) -> normalized landmarks (N, n_landmarks)."""
         return _landmark_head(self, zn)
 
     # -- training -----------------------------------------------------------------------
@@ -146,7 +162,7 @@ class SurrogateMLP(L.LightningModule):
         if data is None or not len(data[0]):
             return None
         d, target = (t.to(self.device) for t in data)
-        ok = torch.isfinite(target)
+        ok = torch.isfinite(target) & self.landmark_residual  # (the others' MLP outputs stay 0)
         if not ok.any():
             return None
         err = torch.where(ok, self.landmark_head(d) - torch.nan_to_num(target), torch.zeros_like(target))
@@ -234,7 +250,7 @@ class StackedEnsemble(nn.Module):
 
     ``forward`` takes *physical* inputs (N, n_in) (or (K, N, n_in)) and returns physical
     targets (K, N, n_targets) and stability logits (K, N); ``landmarks`` takes physical
-    design parameters (N, n_design) and returns the landmarks (K, N, 4)."""
+    design parameters (N, n_design) and returns the landmarks (K, N, n_landmarks)."""
 
     def __init__(self, members: list[SurrogateMLP]):
         super().__init__()
@@ -243,12 +259,12 @@ class StackedEnsemble(nn.Module):
         keys = ("hidden", "layers", "activation", "landmark_hidden", "landmark_layers")
         hp = members[0].hparams
         for m in members[1:]:
-            if [m.hparams.get(k) for k in keys] + [m.inputs, m.targets] != [hp.get(k) for k in keys] + [
-                    members[0].inputs, members[0].targets]:
-                raise ValueError("ensemble members must share architecture, inputs and targets")
+            if [m.hparams.get(k) for k in keys] + [m.inputs, m.targets, m.landmark_names] != [
+                    hp.get(k) for k in keys] + [members[0].inputs, members[0].targets, members[0].landmark_names]:
+                raise ValueError("ensemble members must share architecture, inputs, targets and landmarks")
         self.net = _Stacked([m.net for m in members], hp.activation)
         self.landmark_net = _Stacked([m.landmark_net for m in members], hp.activation)
-        self.design_inputs = members[0].design_inputs
+        self.design_inputs, self.landmark_names = members[0].design_inputs, members[0].landmark_names
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
@@ -274,12 +290,12 @@ class StackedEnsemble(nn.Module):
 
 def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
     """The landmark head of a member or a stacked ensemble ``m`` (same attribute names):
-    normalized log design (..., n_design) -> normalized landmarks (..., 4), the polynomial
+    normalized log design (..., n_design) -> normalized landmarks (..., n_landmarks), the polynomial
     baseline plus the MLP's residual in units of the baseline's residual RMS."""
     return poly_features(zn, m.l_poly_degree) @ m.l_poly + m.landmark_net(zn) * m.l_res
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:
-    """Log design (..., n_design) -> landmarks in nm (..., 4) (TP fitted in log)."""
+    """Log design (..., n_design) -> landmarks in nm (..., n_landmarks) (onset and end TP fitted in log)."""
     z = _landmark_head(m, (log_d - m.d_mean) / m.d_std) * m.l_std + m.l_mean
     return torch.where(m.landmark_log, torch.exp(z), z)

@@ -25,12 +25,17 @@ def _runs(mask):
 
 
 def plot_branch(ax, tp, ds, stable, color, label=None, lw=1.5):
-    """One branch: solid where stable, dashed where unstable."""
+    """One branch: solid where stable, dashed where unstable (the legend entry on a stable
+    run, solid, where there is one)."""
     tp, ds, stable = np.asarray(tp), np.asarray(ds), np.asarray(stable, bool)
-    for a, b in _runs(stable):
+    if not len(tp):
+        return
+    runs = _runs(stable)
+    labelled = next((r for r in runs if stable[r[0]]), runs[0] if runs else None)
+    for a, b in runs:
         hi = min(b + 1, len(tp))  # overlap one point so the line is continuous
-        ax.plot(tp[a:hi], ds[a:hi], ls="-" if stable[a] else "--", color=color, lw=lw, label=label)
-        label = None
+        ax.plot(tp[a:hi], ds[a:hi], ls="-" if stable[a] else "--", color=color, lw=lw,
+                label=label if (a, b) == labelled else None)
 
 
 def design_curves(ax, curves: dict, bnd: dict, j: int, verified: dict | None = None, solver_branches=None) -> None:

@@ -169,10 +169,11 @@ class Surrogate:
         """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M).
 
         With a landmark head (``model.landmarks``) each member's curves are pinned to its own
-        landmarks (see :func:`_pin`)."""
+        landmarks (see :func:`_pin_all`)."""
         u, m = s.shape
-        pin = _PINS[branch] if hasattr(self.model, "landmarks") else None
-        extra = torch.tensor(pin["probe"]) if pin is not None else torch.zeros(0)
+        pinned = hasattr(self.model, "landmarks")
+        pins = _PINS[branch] if pinned else []
+        extra = torch.tensor([x for p in pins for x in p["probe"]]) if pins else torch.zeros(0)
         per = max(1, chunk_rows // (m + len(extra)))
         ys, ls = [], []
         with torch.inference_mode():
@@ -182,8 +183,8 @@ class Surrogate:
                 sx = torch.cat([sa, extra.expand(n, -1)], 1)
                 y, logit = self.model(self._x(da, branch, sx))
                 y, logit = y.reshape(y.shape[0], n, sx.shape[1], -1), logit.reshape(logit.shape[0], n, sx.shape[1])
-                if pin is not None:
-                    y, logit = _pin(pin, sa, y, logit, self.model.landmarks(da), self.targets)
+                if pinned:
+                    y, logit = _pin_all(pins, sa, y, logit, self.model.landmarks(da), self.targets)
                 ys.append(y)
                 ls.append(logit)
         if not ys:
@@ -240,7 +241,9 @@ class Surrogate:
 
         * ``n_states`` (B): number of equilibria found (0 .. ``max_states``)
         * ``branch`` (B, S): 0 = flying, 1 = contact, -1 = padding; ``branch_names``: the labels
-        * ``s`` (B, S): position along that branch (0..1)
+        * ``s`` (B, S): position along that branch (0..1; down to -0.1 at the flying branch's
+          start and up to 1.1 at the contact branch's top, where the branch is continued to
+          the ends of the training TP range)
         * ``tp_nm`` (B, S): the ensemble-mean TP of the state (equals the query to solver-ish accuracy)
         * each other target (``min_spacing_nm``, ``fh_transducer_nm``, ``pitch_urad``, ``roll_urad``)
           and ``<target>_std`` (B, S): ensemble mean and standard deviation
@@ -266,15 +269,18 @@ class Surrogate:
         q = len(tp)
         uniq, inv = _unique_rows(d)
         found_b, found_s, found_q, found_y, found_p = [], [], [], [], []
+        tp_range = self.metadata.get("tp_range")
+        inside = (tp >= tp_range[0]) & (tp <= tp_range[1]) if tp_range else torch.zeros(q, dtype=torch.bool)
         for b in range(len(BRANCHES)):
-            m = n_grid[b]
-            s = torch.linspace(0, 1, m)
+            s, ext = _branch_grid(b, n_grid[b], extend=tp_range is not None)
+            m = len(s)
             y, logit = self._eval(uniq, b, s.expand(len(uniq), m))
             tp_grid = y[..., self.targets.index("tp_nm")].mean(0)  # (U, M)
             g = tp_grid[inv] - tp[:, None]  # (Q, M)
             # segment j brackets a root if the sign changes or it starts on one (or ends on the last node)
             cross = (g[:, :-1] * g[:, 1:] < 0) | (g[:, :-1] == 0)
             cross[:, -1] |= g[:, -1] == 0
+            cross &= ~ext | inside[:, None]  # the continuation beyond the end: queries inside the TP range only
             qi, j = torch.nonzero(cross, as_tuple=True)
             if len(qi) == 0:
                 continue
@@ -421,13 +427,14 @@ class Surrogate:
         """The landmark head's boundaries: mean and spread over the members (the curves are
         pinned to them, so P(stable) along a branch crosses 0.5 exactly there)."""
         with torch.inference_mode():
-            lmk = self.model.landmarks(d)  # (K, U, 4)
+            lmk = self.model.landmarks(d)  # (K, U, n_landmarks)
         out = {}
         for which, b in (("onset", 0), ("end", 1)):
-            for t, j in _PINS[b]["targets"].items():
+            pin = _PINS[b][0]  # a branch's first pin is its boundary
+            for t, j in pin["targets"].items():
                 out[f"{which}_{t}"] = lmk[..., j].mean(0)
                 out[f"{which}_{t}_std"] = _pop_std(lmk[..., j])
-            out[f"{which}_s"] = torch.full((len(d),), _PINS[b]["s"])
+            out[f"{which}_s"] = torch.full((len(d),), pin["s"])
         return out
 
     def _crossing_boundaries(self, d: torch.Tensor, n_grid: int) -> dict:
@@ -478,18 +485,31 @@ class Surrogate:
         return out
 
 
-# How each branch is pinned to the landmark head: the landmark's position ``s`` and the
-# knots around it (the bump's support), target -> column of LANDMARKS, and whether TP is
-# stationary there (the onset is the fold of the flying branch: dTP/ds = 0).
+# How each branch is pinned to the landmark head: per branch a list of pins, the boundary
+# first (onset: the flying branch's fold; end: the contact branch's loss of stability), then
+# the sweep's end on that branch (start: the flying state at the low end of the TP range,
+# s = 0; top: the contact state at its top, s = 1).  Each pin: the landmark's position
+# ``s`` and the knots around it (the bump's support), target -> column of LANDMARKS,
+# whether TP is stationary there (the onset is the fold of the flying branch: dTP/ds = 0)
+# and whether P(stable) = 1/2 there (the boundaries).
 _H = 0.01  # half-step of the central difference for dTP/ds at the fold
-_PINS = {0: {"s": FLYING_KNOTS[1], "knots": FLYING_KNOTS, "stationary": True,
-             "targets": {"tp_nm": LANDMARKS.index("onset_tp_nm"),
-                         "min_spacing_nm": LANDMARKS.index("onset_min_spacing_nm")}},
-         1: {"s": CONTACT_KNOTS[1], "knots": CONTACT_KNOTS, "stationary": False,
-             "targets": {"tp_nm": LANDMARKS.index("end_tp_nm"),
-                         "min_spacing_nm": LANDMARKS.index("end_min_spacing_nm")}}}
-for _p in _PINS.values():  # the positions the network is also evaluated at
-    _p["probe"] = [_p["s"], _p["s"] - _H, _p["s"] + _H] if _p["stationary"] else [_p["s"]]
+
+
+def _pin_spec(at, knots, which, stationary, boundary):
+    return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
+            "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
+                        "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
+            "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
+
+
+# The end pins act over a short stretch only (the network's error there is local: with the
+# bump reaching the next knot, 0.5, the shipped surrogate's d* MAE rose 0.039 -> 0.048 nm;
+# with 0.05 it is 0.039, and TP = 0 and 45 are met; benchmarked widths 0.02 - 0.2)
+_END_PIN_WIDTH = 0.05
+_PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
+             _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
+         1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
+             _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
 
 
 _SLOPE_HALF_WIDTH = 0.05  # support of the slope correction around the fold (in branch_frac)
@@ -511,27 +531,61 @@ def _bump(s: torch.Tensor, knots, at: float) -> tuple[torch.Tensor, torch.Tensor
     return w, v
 
 
-def _pin(pin: dict, s, y, logit, lmk, targets):
+def _pin_all(pins: list, s, y, logit, lmk, targets):
     """Pin the members' curves (y (K, U, M + P, T), logit (K, U, M + P); the last P columns
-    are the network at ``pin["probe"]``) to their landmarks lmk (K, U, 4): at the landmark's
-    position TP and d* take the head's values, the stability logit is 0 (P(stable) = 1/2),
-    and on the flying branch dTP/ds = 0 (so the fold is there too).  The corrections are
-    smooth bumps (:func:`_bump`) that vanish at the neighbouring knots of the branch
-    coordinate, so the curves away from the landmark are the network's.  (Only TP and d*
-    together are moved: pinning TP alone at a branch end, where the dataset's TP is known
-    exactly, was tried and made d* at a given TP worse -- it slides the curve along
-    itself.)"""
+    are the network at the pins' probes, in order) to their landmarks lmk (K, U, L): at each
+    landmark's position TP and d* take the head's values; at a boundary the stability logit
+    is 0 (P(stable) = 1/2), and at the onset dTP/ds = 0 (so the fold is there too).  The
+    corrections are smooth bumps (:func:`_bump`) that vanish, with zero slope, at the
+    neighbouring knots of the pin (a boundary's: the branch's landmark positions, where the
+    other pins sit; an end's: ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
+    curves away from the landmarks are the network's.  A pin whose
+    landmark the head does not have (a model of an earlier version: L = 4) is skipped.
+    (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
+    d* at a given TP worse -- it slides the curve along itself.)"""
     m = s.shape[1]
-    w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
-    y, probe, logit, logit_at = y[:, :, :m].clone(), y[:, :, m:], logit[:, :, :m], logit[:, :, m]
-    logit = logit - logit_at[..., None] * w
-    for t, j in pin["targets"].items():
-        i = targets.index(t)
-        y[..., i] += (lmk[..., j] - probe[:, :, 0, i])[..., None] * w
-        if pin["stationary"] and t == "tp_nm":
-            slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
-            y[..., i] -= slope[..., None] * v
-    return y, logit
+    out, logit_out = y[:, :, :m].clone(), logit[:, :, :m].clone()
+    col = m
+    for pin in pins:
+        n = len(pin["probe"])
+        probe, logit_at = y[:, :, col:col + n], logit[:, :, col]
+        col += n
+        if max(pin["targets"].values()) >= lmk.shape[-1]:
+            continue
+        w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
+        if pin["boundary"]:
+            logit_out -= logit_at[..., None] * w
+        for t, j in pin["targets"].items():
+            i = targets.index(t)
+            out[..., i] += (lmk[..., j] - probe[:, :, 0, i])[..., None] * w
+            if pin["stationary"] and t == "tp_nm":
+                slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
+                out[..., i] -= slope[..., None] * v
+    return out, logit_out
+
+
+# The dataset's sweeps start at the low end of the TP range (the flying branch at s = 0)
+# and end at its top (the contact branch at s = 1); the network's TP there misses the
+# range's ends by up to ~1 nm, which left e.g. TP = 0 (heater off) without a flying state
+# for a quarter of the designs.  So those two branch ends are continued by the network a
+# little beyond s = 0 / s = 1, for queries inside the training TP range only.
+_END_EXTENSION = 0.1  # in branch_frac (the gap is <= 0.05 on the shipped surrogate)
+
+
+def _branch_grid(branch: int, m: int, extend: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """(s nodes, whether each segment lies in the continuation): ``m`` nodes on [0, 1],
+    plus nodes of the same spacing down to -_END_EXTENSION (flying) or up to
+    1 + _END_EXTENSION (contact)."""
+    s = torch.linspace(0, 1, m)
+    if not extend:
+        return s, torch.zeros(m - 1, dtype=torch.bool)
+    k = math.ceil(_END_EXTENSION * (m - 1))
+    more = torch.arange(1, k + 1) / (m - 1)
+    if branch == 0:
+        s = torch.cat([-more.flip(0), s])
+        return s, torch.arange(len(s) - 1) < k
+    s = torch.cat([s, 1 + more])
+    return s, torch.arange(len(s) - 1) >= m - 1
 
 
 def _ensemble_stats(y: torch.Tensor, logit: torch.Tensor):

@@ -262,6 +262,9 @@ def _design_table(dm, ids) -> dict:
     return {p: cols[p][first] for p in dm.inputs if p not in BRANCH_COORDINATES}
 
 
+S_MATCH = 0.1  # in branch_frac: a predicted state this close to a dataset point is that point's
+
+
 def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:
     """Held-out metrics: pointwise errors at the dataset's branch positions, the same
     through the TP inversion (what a user querying a design at a TP gets), stability
@@ -282,9 +285,12 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
         k = cols["branch_kind"][m] == kind
         res[f"mae_min_spacing_nm_{kind}"] = float(ds_err[k].mean())
     # through the TP inversion: of the predicted states at the point's TP on its branch,
-    # the one nearest its position (a state the surrogate does not find counts as missed)
+    # the one nearest its position, if within S_MATCH of it (a state the surrogate does not
+    # find counts as missed -- not as the error of another state on the same branch at that
+    # TP, e.g. the flying branch's start for a point on its unstable tail)
     st = sur.predict({c: cols[c][m] for c in sur.design_parameters}, cols["tp_nm"][m])
-    cand = np.where(st["branch"] == br[:, None], np.abs(st["s"] - cols["branch_frac"][m][:, None]), np.inf)
+    ds = np.abs(st["s"] - cols["branch_frac"][m][:, None])
+    cand = np.where((st["branch"] == br[:, None]) & (ds <= S_MATCH), ds, np.inf)
     j = cand.argmin(1)
     found = np.isfinite(cand.min(1))
     pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
@@ -326,9 +332,12 @@ def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "tes
 def speed(sur: Surrogate, repeats: int = 3) -> dict:
     """Predictions (one design at one TP: every state, mean and std) per second."""
     rng = np.random.default_rng(0)
-    def designs(n):
+    space = sur.metadata.get("design_space", {})
+
+    def designs(n):  # uniform over the design space (0.8 - 1.2 for a parameter it does not list)
         u = rng.random((n, len(sur.design_parameters)))
-        return {c: (0.8 + 0.4 * u[:, i]) for i, c in enumerate(sur.design_parameters)}
+        lo_hi = [space.get(c, (0.8, 1.2)) for c in sur.design_parameters]
+        return {c: lo + (hi - lo) * u[:, i] for i, (c, (lo, hi)) in enumerate(zip(sur.design_parameters, lo_hi))}
     res = {}
     # a TP sweep per design: 1000 designs x 100 TPs
     d = {k: v[:, None] for k, v in designs(1000).items()}

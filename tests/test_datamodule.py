@@ -80,6 +80,30 @@ def test_inputs_blind_to_a_varied_design_parameter_are_a_clear_error(small_datas
     Varied(str(small_dataset), inputs=model_inputs(["lube_nm", "steepness", "sigma_nm"])).setup("fit")
 
 
+def test_sweep_end_landmarks_are_the_first_flying_and_last_contact_states():
+    """Reference: the shipped dataset's rows.  start = the flying branch's first state (TP =
+    the range's low end, 0), top = contact_up's last state (its highest TP, the range's top
+    45 nm); NaN for a design without that branch."""
+    from pathlib import Path
+
+    dm = EquilibriumDataModule(str(Path(__file__).resolve().parents[1] / "datasets" / "femto-small"),
+                               val_fraction=0, test_fraction=0)
+    dm.setup("fit")
+    lm, cols = dm.landmark_columns, dm.columns
+    for j, i in enumerate(lm["design_id"]):
+        fly = (cols["design_id"] == i) & (cols["branch_kind"] == "flying")
+        k = np.flatnonzero(fly)[np.argmin(cols["arclength_nm"][fly])]
+        assert lm["start_tp_nm"][j] == 0.0 == cols["tp_nm"][k]
+        assert lm["start_min_spacing_nm"][j] == cols["min_spacing_nm"][k]
+        up = (cols["design_id"] == i) & (cols["branch_kind"] == "contact_up")
+        if up.any():
+            assert lm["top_tp_nm"][j] == cols["tp_nm"][up].max() == 45.0
+            assert lm["top_min_spacing_nm"][j] == cols["min_spacing_nm"][up][np.argmax(cols["tp_nm"][up])]
+        else:
+            assert np.isnan(lm["top_tp_nm"][j])
+    assert np.isfinite(lm["top_tp_nm"]).sum() >= 20
+
+
 def test_default_inputs_are_the_parameters_the_dataset_varies(small_dataset, tmp_path):
     """A dataset whose design space also varies sigma (its metadata rewritten) trains on
     sigma too without being told; the shipped two-parameter default stays lube, steepness."""

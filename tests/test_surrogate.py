@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, EquilibriumDataModule, add_branch_frac
+from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARKS, EquilibriumDataModule, add_branch_frac
 from surrogate.model import SurrogateMLP
 from surrogate.predict import Surrogate
 
@@ -65,7 +65,7 @@ def test_model_forward_backward_shapes():
     x, y, st = torch.randn(8, N_IN), torch.randn(8, N_T), torch.randint(0, 2, (8,)).float()
     out = m(x)
     assert out.shape == (8, N_T + 1)
-    lm = torch.randn(5, 4)
+    lm = torch.randn(5, len(LANDMARKS))
     lm[0, 2] = float("nan")  # a design without an end
     m._landmark_data = {"train": (torch.randn(5, 2), lm)}
     with warnings.catch_warnings():
@@ -76,7 +76,7 @@ def test_model_forward_backward_shapes():
     assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in m.parameters())
     targets, p = m.predict_physical(x)
     assert targets.shape == (8, N_T) and p.shape == (8,) and ((p >= 0) & (p <= 1)).all()
-    assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, 4)
+    assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, len(LANDMARKS))
 
 
 def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
@@ -123,12 +123,13 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     """Reference: the formula landmark = l_mean + l_std (poly(z) W + l_res MLP(z)), z the
     normalized log design, log TP.  A fresh member's MLP outputs zero, so it is the
     baseline alone; the stacked ensemble (members of different baseline degree) equals its
-    members one by one."""
+    members one by one.  (Four landmarks, the boundaries only, as a checkpoint of the
+    version before the start and top landmarks has: such a member is built to fit.)"""
     from surrogate.data import LANDMARK_LOG, poly_features
     from surrogate.model import StackedEnsemble
 
     rng = np.random.default_rng(1)
-    nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": ["a", "b", "c", "d"],
+    nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": list(LANDMARKS[:4]),
           "d_mean": [0.1, -0.2], "d_std": [0.5, 2.0], "l_mean": [3.0, 2.5, 2.0, -1.0], "l_std": [0.2, 0.3, 0.1, 0.2]}
     lin = {**nz, "l_poly_degree": 1, "l_poly": rng.normal(size=(3, 4)).tolist(), "l_res": [0.01] * 4}
     quad = {**nz, "l_poly_degree": 2, "l_poly": rng.normal(size=(6, 4)).tolist(), "l_res": [0.02] * 4}
@@ -136,7 +137,7 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     m = _member(0, normalization=quad)
     zn = (np.log(d.numpy()) - np.array(nz["d_mean"])) / np.array(nz["d_std"])
     expect = (poly_features(zn, 2) @ np.array(quad["l_poly"])) * np.array(nz["l_std"]) + np.array(nz["l_mean"])
-    expect[:, list(LANDMARK_LOG)] = np.exp(expect[:, list(LANDMARK_LOG)])
+    expect[:, list(LANDMARK_LOG[:4])] = np.exp(expect[:, list(LANDMARK_LOG[:4])])
     np.testing.assert_allclose(m.landmarks_physical(d).numpy(), expect, rtol=1e-5)
     members = [_member(1, normalization=lin), m]
     with torch.no_grad():  # a non-zero residual, so the MLP's share is checked too
@@ -145,6 +146,32 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     stacked = StackedEnsemble(members).landmarks(d)
     for k, mem in enumerate(members):
         torch.testing.assert_close(stacked[k], mem.landmarks_physical(d), rtol=1e-5, atol=1e-6)
+
+
+def test_a_checkpoint_with_the_four_boundary_landmarks_still_loads_and_predicts():
+    """A member saved before the sweep-end landmarks (its normalization names four, its
+    state dict has no ``landmark_residual``) loads and predicts; its curves are pinned at
+    the boundaries only.  Reference: the members' own landmark head."""
+    from surrogate.data import LANDMARK_LOG
+
+    nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": list(LANDMARKS[:4]),
+          "d_mean": [0.0, 0.0], "d_std": [0.2, 0.2], "l_mean": [3.0, 2.5, 2.0, -1.0], "l_std": [0.1] * 4,
+          "l_poly_degree": 0, "l_poly": [[0.0] * 4], "l_res": [0.01] * 4}
+    old = _member(0, normalization=nz)
+    sd = {k: v for k, v in old.state_dict().items() if k != "landmark_residual"}
+    new = _member(1, normalization=nz)
+    ckpt = {"state_dict": sd}
+    new.on_load_checkpoint(ckpt)
+    new.load_state_dict(ckpt["state_dict"])
+    assert new.landmark_residual.all() and new.landmark_log.tolist() == list(LANDMARK_LOG[:4])
+    sur = Surrogate.from_members([old, new], {"fixed_parameters": {}, "tp_range": [0.0, 45.0]})
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    b = sur.boundaries(design)
+    assert b["onset_tp_nm"][0] == pytest.approx(math.exp(3.0), rel=1e-5)  # log TP: exp(l_mean)
+    out = sur.predict(design, np.array([5.0, 15.0]))
+    assert out["n_states"].shape == (2,)
+    with pytest.raises(ValueError, match="unknown landmark"):
+        _member(0, normalization={**nz, "landmarks": ["onset_tp_nm", "a", "b", "c"]})
 
 
 def test_branch_frac_is_one_coordinate_per_branch_with_aligned_landmarks():
@@ -308,6 +335,66 @@ def test_curves_are_pinned_to_the_landmark_head():
     # a rising sweep is on the flying branch up to the pinned onset, then in contact
     r = sur.stable_state(design, np.array([40.3, 40.7]))
     np.testing.assert_array_equal(r["branch"], [0, 1])
+
+
+class PinnedEnds(PinnedParabola):
+    """PinnedParabola with the sweep's ends too: start (flying, s = 0) TP ``start_tp``,
+    d* 9.5 (the network: 10 +- DELTA); top (contact, s = 1) TP ``top_tp``, d* -1.9 (the
+    network: -2 +- DELTA)."""
+
+    def __init__(self, start_tp=0.0, top_tp=45.0):
+        self.start_tp, self.top_tp = start_tp, top_tp
+
+    def landmarks(self, d):
+        b = super().landmarks(d)
+        one = torch.ones_like(b[..., 0])
+        ends = torch.stack([self.start_tp * one, 9.5 * one, self.top_tp * one, -1.9 * one], -1)
+        return torch.cat([b, ends], -1)
+
+
+def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
+    """Reference: PinnedEnds in closed form.  At s = 0 (flying) and s = 1 (contact) every
+    member's TP and d* are the landmarks' (so the ensemble std is 0 there); the boundary pins
+    still hold (onset TP, d*, fold at s = 1/2; end at s = 0.05); P(stable) at the ends is
+    the network's; between pins the curve moves by the bumps' weights (an end's reaching
+    0.05 into the branch)."""
+    sur = Surrogate(PinnedEnds(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    c = sur.branch_curves(design, n=401)
+    fly, con = c["flying"], c["contact"]
+    assert fly["tp_nm"][0, 0] == pytest.approx(0.0, abs=1e-5) and fly["min_spacing_nm"][0, 0] == pytest.approx(9.5)
+    assert fly["min_spacing_nm_std"][0, 0] == pytest.approx(0.0, abs=1e-6)
+    assert fly["p_stable"][0, 0] == pytest.approx(1.0, abs=1e-6)
+    assert fly["tp_nm"][0, 200] == pytest.approx(40.5, abs=1e-4) and fly["min_spacing_nm"][0, 200] == pytest.approx(6.2)
+    assert fly["tp_nm"][0].argmax() == 200
+    # s = 0.025, inside the start pin's stretch (0.05): its bump (1 - (1/2)^2)^2 = 9/16 of
+    # -0.5, the onset's (1 - 0.95^2)^2 of (6.2 - 6), on the network's d* 9.8
+    assert fly["min_spacing_nm"][0, 10] == pytest.approx(9.8 - 0.5 * 9 / 16 + 0.2 * (1 - 0.95**2) ** 2, abs=1e-5)
+    # s = 1/4: the onset's bump alone, 9/16 of 0.2 on d* = 8
+    assert fly["min_spacing_nm"][0, 100] == pytest.approx(8 + 0.2 * 9 / 16, abs=1e-5)
+    assert con["tp_nm"][0, -1] == pytest.approx(45.0, abs=1e-4) and con["min_spacing_nm"][0, -1] == pytest.approx(-1.9)
+    assert con["tp_nm"][0, 20] == pytest.approx(9.3, abs=1e-4) and con["p_stable"][0, 20] == pytest.approx(0.5)
+    assert sur.boundaries(design)["onset_tp_nm"][0] == pytest.approx(40.5, abs=1e-5)
+
+
+def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
+    """A curve whose start misses the TP range's low end (here pinned at TP 0.6) still gives
+    the flying state at TP = 0, just before s = 0 (the network continued: TP ~ 160 s + 0.6,
+    so s ~ -0.6 / 160, d* ~ 9.5 - 8 s); likewise the contact top (TP 44.5) at TP = 45.
+    Reference: PinnedEnds in closed form.  Outside the training TP range, or without one in
+    the metadata, nothing is continued."""
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    meta = {"fixed_parameters": {}, "tp_range": [0.0, 45.0]}
+    sur = Surrogate(PinnedEnds(start_tp=0.6, top_tp=44.5), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
+    r = sur.stable_state(design, np.array([0.0]), refine=8)
+    assert r["branch"][0] == 0 and r["s"][0] == pytest.approx(-0.6 / 160, rel=0.02)
+    assert r["min_spacing_nm"][0] == pytest.approx(9.5 + 8 * 0.6 / 160, abs=2e-3)
+    top = sur.predict(design, np.array([45.0]))
+    assert top["n_states"][0] == 1 and top["branch"][0, 0] == 1 and 1.0 < top["s"][0, 0] < 1.1
+    assert sur.predict(design, np.array([-0.5, 45.5]))["n_states"].tolist() == [0, 0]
+    bare = Surrogate(PinnedEnds(start_tp=0.6, top_tp=44.5), BRANCH_INPUTS, DEFAULT_TARGETS,
+                     metadata={"fixed_parameters": {}})
+    assert bare.stable_state(design, np.array([0.0, 45.0]))["branch"].tolist() == [-1, -1]
 
 
 def test_unknown_or_missing_design_parameter_is_a_clear_error(parabola):
