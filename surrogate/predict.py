@@ -272,7 +272,10 @@ class Surrogate:
         tp_range = self.metadata.get("tp_range")
         inside = (tp >= tp_range[0]) & (tp <= tp_range[1]) if tp_range else torch.zeros(q, dtype=torch.bool)
         for b in range(len(BRANCHES)):
-            s, ext = _branch_grid(b, n_grid[b], extend=tp_range is not None)
+            # the landmarks' positions are nodes: the roots on either side of the fold (or of
+            # the end) fall in different segments, each with its own side's stability
+            at = [p["s"] for p in _PINS[b]] if hasattr(self.model, "landmarks") else []
+            s, ext = _branch_grid(b, n_grid[b], extend=tp_range is not None, nodes=at)
             m = len(s)
             y, logit = self._eval(uniq, b, s.expand(len(uniq), m))
             tp_grid = y[..., self.targets.index("tp_nm")].mean(0)  # (U, M)
@@ -280,7 +283,8 @@ class Surrogate:
             # segment j brackets a root if the sign changes or it starts on one (or ends on the last node)
             cross = (g[:, :-1] * g[:, 1:] < 0) | (g[:, :-1] == 0)
             cross[:, -1] |= g[:, -1] == 0
-            cross &= ~ext | inside[:, None]  # the continuation beyond the end: queries inside the TP range only
+            if ext.any():
+                cross = _continued_crossings(cross, g, ext, b, inside)
             qi, j = torch.nonzero(cross, as_tuple=True)
             if len(qi) == 0:
                 continue
@@ -299,9 +303,11 @@ class Surrogate:
                 u = inv[qi]
                 found_y.append(stats[u, j] * (1 - w[..., None]) + stats[u, j + 1] * w[..., None])
                 found_p.append(pg[u, j] * (1 - w[:, 0]) + pg[u, j + 1] * w[:, 0])
-            found_b.append(torch.full_like(qi, b))
-            found_s.append(s_star)
-            found_q.append(qi)
+            keep = ~_wiggle_roots(qi, j, found_p[-1], g)
+            found_y[-1], found_p[-1] = found_y[-1][keep], found_p[-1][keep]
+            found_b.append(torch.full_like(qi[keep], b))
+            found_s.append(s_star[keep])
+            found_q.append(qi[keep])
         out = {"n_states": torch.zeros(q, dtype=torch.long), "branch": torch.full((q, max_states), -1),
                "s": torch.full((q, max_states), math.nan), "p_stable": torch.full((q, max_states), math.nan),
                "stable": torch.zeros(q, max_states, dtype=torch.bool), "query_tp_nm": tp.clone()}
@@ -504,8 +510,9 @@ def _pin_spec(at, knots, which, stationary, boundary):
 
 # The end pins act over a short stretch only (the network's error there is local: with the
 # bump reaching the next knot, 0.5, the shipped surrogate's d* MAE rose 0.039 -> 0.048 nm;
-# with 0.05 it is 0.039, and TP = 0 and 45 are met; benchmarked widths 0.02 - 0.2)
-_END_PIN_WIDTH = 0.05
+# with 0.05 or 0.1 it is 0.039 (widths 0.02 - 0.2 tried), and 0.1 keeps TP(s) monotone at
+# the top where the raw curve misses the top by ~1 nm (0.05 made a duplicate state there)
+_END_PIN_WIDTH = 0.1
 _PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
          1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
@@ -572,20 +579,61 @@ def _pin_all(pins: list, s, y, logit, lmk, targets):
 _END_EXTENSION = 0.1  # in branch_frac (the gap is <= 0.05 on the shipped surrogate)
 
 
-def _branch_grid(branch: int, m: int, extend: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    """(s nodes, whether each segment lies in the continuation): ``m`` nodes on [0, 1],
-    plus nodes of the same spacing down to -_END_EXTENSION (flying) or up to
-    1 + _END_EXTENSION (contact)."""
+def _branch_grid(branch: int, m: int, extend: bool, nodes=()) -> tuple[torch.Tensor, torch.Tensor]:
+    """(s nodes, whether each segment lies in the continuation): ``m`` nodes on [0, 1] and
+    ``nodes``, plus with ``extend`` nodes of the same spacing down to -_END_EXTENSION
+    (flying) or up to 1 + _END_EXTENSION (contact)."""
     s = torch.linspace(0, 1, m)
-    if not extend:
-        return s, torch.zeros(m - 1, dtype=torch.bool)
-    k = math.ceil(_END_EXTENSION * (m - 1))
-    more = torch.arange(1, k + 1) / (m - 1)
-    if branch == 0:
-        s = torch.cat([-more.flip(0), s])
-        return s, torch.arange(len(s) - 1) < k
-    s = torch.cat([s, 1 + more])
-    return s, torch.arange(len(s) - 1) >= m - 1
+    if extend:
+        more = torch.arange(1, math.ceil(_END_EXTENSION * (m - 1)) + 1) / (m - 1)
+        s = torch.cat([-more.flip(0), s]) if branch == 0 else torch.cat([s, 1 + more])
+    s = torch.unique(torch.cat([s, torch.tensor(list(nodes), dtype=s.dtype)]))  # sorted
+    ext = s[1:] <= 0 if branch == 0 else s[:-1] >= 1
+    return s, ext & extend
+
+
+_WIGGLE_NM = 0.1  # a curve that stays this close to the query TP between two roots only wiggles
+
+
+def _wiggle_roots(qi, j, p, g) -> torch.Tensor:
+    """Which roots (query qi, segment j, sorted by query then segment; P(stable) p) to drop:
+    the later of two consecutive roots of a query on one branch with the same predicted
+    stability, where the curve between them (g = TP(s) - query at the nodes) stays within
+    _WIGGLE_NM of the query -- a wiggle of the network well inside its TP error (~0.2 nm),
+    not a second equilibrium (the dataset's branches have none such: a branch gives two
+    states at one TP only on either side of a fold, which differ in stability)."""
+    drop = torch.zeros(len(qi), dtype=torch.bool)
+    same = torch.nonzero((qi[1:] == qi[:-1]) & ((p[1:] >= 0.5) == (p[:-1] >= 0.5))).flatten()
+    for r in same.tolist():
+        between = g[qi[r], int(j[r]) + 1:int(j[r + 1]) + 1]  # the nodes between the two roots
+        if between.abs().max() < _WIGGLE_NM:
+            drop[r + 1] = True
+    return drop
+
+
+def _continued_crossings(cross, g, ext, branch, inside):
+    """Crossings (Q, segments) with the continuation's kept only where it belongs: for a
+    query inside the TP range beyond the curve's end (g = TP(s) - query at the end node
+    > 0 before the flying branch's start, < 0 past the contact branch's top), the one
+    nearest the end (the continued curve may bend back: no second state from that).  A
+    root exactly at the end node is the last in-range segment's."""
+    n_seg = ext.numel()
+    k = int(ext.sum())
+    idx = torch.arange(n_seg)
+    if branch == 0:  # continuation before s = 0: segments 0 .. k-1, the end node k
+        end = g[:, k]
+        beyond = inside & (end > 0)
+        ce = cross & ext & beyond[:, None]
+        keep = torch.where(ce, idx, -1).max(1).values
+    else:  # continuation past s = 1: segments n_seg-k .. n_seg-1, the end node n_seg-k
+        end = g[:, n_seg - k]
+        beyond = inside & (end < 0)
+        ce = cross & ext & beyond[:, None]
+        keep = torch.where(ce, idx, n_seg).min(1).values
+    out = (cross & ~ext) | (ce & (idx[None] == keep[:, None]))
+    if branch == 1:
+        out[:, n_seg - k - 1] |= end == 0  # the top's own root (its segment is the continuation's)
+    return out
 
 
 def _ensemble_stats(y: torch.Tensor, logit: torch.Tensor):

@@ -357,7 +357,7 @@ def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
     member's TP and d* are the landmarks' (so the ensemble std is 0 there); the boundary pins
     still hold (onset TP, d*, fold at s = 1/2; end at s = 0.05); P(stable) at the ends is
     the network's; between pins the curve moves by the bumps' weights (an end's reaching
-    0.05 into the branch)."""
+    0.1 into the branch)."""
     sur = Surrogate(PinnedEnds(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
     design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
     c = sur.branch_curves(design, n=401)
@@ -367,9 +367,11 @@ def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
     assert fly["p_stable"][0, 0] == pytest.approx(1.0, abs=1e-6)
     assert fly["tp_nm"][0, 200] == pytest.approx(40.5, abs=1e-4) and fly["min_spacing_nm"][0, 200] == pytest.approx(6.2)
     assert fly["tp_nm"][0].argmax() == 200
-    # s = 0.025, inside the start pin's stretch (0.05): its bump (1 - (1/2)^2)^2 = 9/16 of
+    # s = 0.025, inside the start pin's stretch (w = 0.1): its bump (1 - (0.025 / w)^2)^2 of
     # -0.5, the onset's (1 - 0.95^2)^2 of (6.2 - 6), on the network's d* 9.8
-    assert fly["min_spacing_nm"][0, 10] == pytest.approx(9.8 - 0.5 * 9 / 16 + 0.2 * (1 - 0.95**2) ** 2, abs=1e-5)
+    w = 0.1
+    assert fly["min_spacing_nm"][0, 10] == pytest.approx(9.8 - 0.5 * (1 - (0.025 / w) ** 2) ** 2
+                                                         + 0.2 * (1 - 0.95**2) ** 2, abs=1e-5)
     # s = 1/4: the onset's bump alone, 9/16 of 0.2 on d* = 8
     assert fly["min_spacing_nm"][0, 100] == pytest.approx(8 + 0.2 * 9 / 16, abs=1e-5)
     assert con["tp_nm"][0, -1] == pytest.approx(45.0, abs=1e-4) and con["min_spacing_nm"][0, -1] == pytest.approx(-1.9)
@@ -395,6 +397,38 @@ def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
     bare = Surrogate(PinnedEnds(start_tp=0.6, top_tp=44.5), BRANCH_INPUTS, DEFAULT_TARGETS,
                      metadata={"fixed_parameters": {}})
     assert bare.stable_state(design, np.array([0.0, 45.0]))["branch"].tolist() == [-1, -1]
+
+
+def test_the_two_states_beside_a_fold_keep_their_own_stability():
+    """Reference: PinnedParabola (fold at s = 1/2, onset TP 40.5).  Just below the onset
+    the flying branch has a stable state before the fold and an unstable one past it; with
+    the fold a node of the inversion grid they lie in different segments, so the default
+    (interpolating) inversion finds both, each with its own side's stability (without the
+    node, 0.001 nm below the onset both fell in one segment and neither was found)."""
+    sur = Surrogate(PinnedParabola(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    for tp in (40.499, 40.49, 40.45, 40.3):
+        out = sur.predict(design, np.array([tp]))
+        fly = out["branch"][0] == 0
+        assert fly.sum() == 2, tp
+        s, p = out["s"][0][fly], out["p_stable"][0][fly]
+        assert s[0] < 0.5 < s[1] and p[0] > 0.5 > p[1], (tp, s, p)
+
+
+def test_a_wiggle_of_the_curve_is_not_a_second_state():
+    """Reference: hand-made roots.  Of two consecutive roots of one query with the same
+    stability, the later is dropped when the curve between them stays within 0.1 nm of the
+    query TP (g = TP - query at the nodes); not when it strays further, nor when the
+    stabilities differ (the two sides of a fold)."""
+    from surrogate.predict import _wiggle_roots
+
+    g = torch.tensor([[-1.0, 0.5, -0.02, 0.03, 1.0, 2.0]])
+    qi, j = torch.tensor([0, 0, 0]), torch.tensor([0, 1, 2])
+    assert _wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.9]), g).tolist() == [False, False, True]
+    assert _wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.1]), g).tolist() == [False, False, False]
+    g2 = torch.tensor([[-1.0, 0.5, -0.02, 0.03, 1.0, 2.0], [-1.0, -0.05, 0.04, -0.5, 1.0, 2.0]])
+    qi2, j2 = torch.tensor([0, 1, 1, 1]), torch.tensor([2, 1, 2, 3])  # query 1: a wiggle, then a real excursion
+    assert _wiggle_roots(qi2, j2, torch.full((4,), 0.9), g2).tolist() == [False, False, True, False]
 
 
 def test_unknown_or_missing_design_parameter_is_a_clear_error(parabola):
