@@ -367,6 +367,8 @@ class EquilibriumDataModule(L.LightningDataModule):
                 "design_inputs": design, "landmarks": list(LANDMARKS),
                 "d_mean": _finite_stat(dx[ltr], np.mean, 0.0), "d_std": _finite_stat(dx[ltr], np.std, 1.0),
                 "l_mean": _finite_stat(ly[ltr], np.mean, 0.0), "l_std": _finite_stat(ly[ltr], np.std, 1.0),
+                # a landmark no training design has (no onset in range, no contact_up) is not predicted
+                "l_present": np.isfinite(ly[ltr]).any(0).tolist(),
             }
             nz = self.normalization
             self.normalization.update(landmark_baseline(

@@ -22,14 +22,15 @@ the log design, which a few designs pin down far better than an MLP alone.
 
 from __future__ import annotations
 
+import math
+
 import lightning as L
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from surrogate.data import (BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARK_RESIDUAL,
-                           LANDMARKS, poly_features,
-                           poly_terms)
+                           LANDMARKS, poly_features, poly_terms)
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -87,6 +88,7 @@ class SurrogateMLP(L.LightningModule):
         self.register_buffer("landmark_log", torch.tensor([LANDMARK_LOG[LANDMARKS.index(c)]
                                                            for c in self.landmark_names]))
         self.register_buffer("landmark_residual", torch.tensor([c in LANDMARK_RESIDUAL for c in self.landmark_names]))
+        self.register_buffer("l_present", torch.ones(n_l, dtype=torch.bool))  # NaN out the others
         for name, n in (("x_mean", n_in), ("y_mean", n_out), ("d_mean", n_d), ("l_mean", n_l)):
             self.register_buffer(name, torch.zeros(n))
         for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l), ("l_res", n_l)):
@@ -113,6 +115,8 @@ class SurrogateMLP(L.LightningModule):
         self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in nz.items()}
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
             getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
+        if "l_present" in nz:
+            self.l_present.copy_(torch.tensor(nz["l_present"], dtype=torch.bool))
         if "l_poly" in nz:  # (normalizations from before the baseline have none: the head alone)
             self.l_poly_degree = int(nz["l_poly_degree"])
             self.l_poly = torch.tensor(nz["l_poly"], dtype=torch.float32)
@@ -121,7 +125,7 @@ class SurrogateMLP(L.LightningModule):
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale);
         # from before the sweep-end landmarks: every landmark has a learned residual
-        for k in ("l_poly", "l_res", "landmark_residual"):
+        for k in ("l_poly", "l_res", "landmark_residual", "l_present"):
             checkpoint["state_dict"].setdefault(k, getattr(self, k))
 
     def setup(self, stage: str) -> None:
@@ -266,6 +270,7 @@ class StackedEnsemble(nn.Module):
         self.landmark_net = _Stacked([m.landmark_net for m in members], hp.activation)
         self.design_inputs, self.landmark_names = members[0].design_inputs, members[0].landmark_names
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
+        self.register_buffer("l_present", torch.stack([m.l_present for m in members])[:, None, :])  # (K, 1, n)
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
         self.l_poly_degree = max(m.l_poly_degree for m in members)
@@ -296,6 +301,8 @@ def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:
-    """Log design (..., n_design) -> landmarks in nm (..., n_landmarks) (onset and end TP fitted in log)."""
+    """Log design (..., n_design) -> landmarks in nm (..., n_landmarks) (onset and end TP
+    fitted in log; NaN for a landmark none of the training designs had)."""
     z = _landmark_head(m, (log_d - m.d_mean) / m.d_std) * m.l_std + m.l_mean
-    return torch.where(m.landmark_log, torch.exp(z), z)
+    z = torch.where(m.landmark_log, torch.exp(z), z)
+    return torch.where(m.l_present, z, torch.full_like(z, math.nan))  # none in the training data: none

@@ -502,6 +502,7 @@ _H = 0.01  # half-step of the central difference for dTP/ds at the fold
 
 
 def _pin_spec(at, knots, which, stationary, boundary):
+    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm."""
     return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
             "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
                         "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
@@ -546,8 +547,9 @@ def _pin_all(pins: list, s, y, logit, lmk, targets):
     corrections are smooth bumps (:func:`_bump`) that vanish, with zero slope, at the
     neighbouring knots of the pin (a boundary's: the branch's landmark positions, where the
     other pins sit; an end's: ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
-    curves away from the landmarks are the network's.  A pin whose
-    landmark the head does not have (a model of an earlier version: L = 4) is skipped.
+    curves away from the landmarks are the network's.  A pin whose landmark the head does
+    not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
+    designs had it), is skipped.
     (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
     d* at a given TP worse -- it slides the curve along itself.)"""
     m = s.shape[1]
@@ -560,23 +562,26 @@ def _pin_all(pins: list, s, y, logit, lmk, targets):
         if max(pin["targets"].values()) >= lmk.shape[-1]:
             continue
         w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
+        has = torch.isfinite(lmk[..., pin["targets"]["tp_nm"]])[..., None]  # (K, U, 1): NaN = no such landmark
         if pin["boundary"]:
-            logit_out -= logit_at[..., None] * w
+            logit_out -= torch.where(has, logit_at[..., None] * w, 0.0)
         for t, j in pin["targets"].items():
             i = targets.index(t)
-            out[..., i] += (lmk[..., j] - probe[:, :, 0, i])[..., None] * w
+            out[..., i] += torch.where(has, (lmk[..., j] - probe[:, :, 0, i])[..., None] * w, 0.0)
             if pin["stationary"] and t == "tp_nm":
                 slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
-                out[..., i] -= slope[..., None] * v
+                out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
     return out, logit_out
 
 
 # The dataset's sweeps start at the low end of the TP range (the flying branch at s = 0)
 # and end at its top (the contact branch at s = 1); the network's TP there misses the
 # range's ends by up to ~1 nm, which left e.g. TP = 0 (heater off) without a flying state
-# for a quarter of the designs.  So those two branch ends are continued by the network a
-# little beyond s = 0 / s = 1, for queries inside the training TP range only.
-_END_EXTENSION = 0.1  # in branch_frac (the gap is <= 0.05 on the shipped surrogate)
+# for a quarter of the designs.  The end pins bring the curves to the range's ends; what
+# is left (the head's own error, models without end landmarks) the continuation covers:
+# those two branch ends are continued by the network a little beyond s = 0 / s = 1, for
+# queries inside the training TP range only.
+_END_EXTENSION = 0.1  # in branch_frac (the raw network's gap is <= 0.05 on the shipped surrogate)
 
 
 def _branch_grid(branch: int, m: int, extend: bool, nodes=()) -> tuple[torch.Tensor, torch.Tensor]:
@@ -600,8 +605,8 @@ def _wiggle_roots(qi, j, p, g) -> torch.Tensor:
     the later of two consecutive roots of a query on one branch with the same predicted
     stability, where the curve between them (g = TP(s) - query at the nodes) stays within
     _WIGGLE_NM of the query -- a wiggle of the network well inside its TP error (~0.2 nm),
-    not a second equilibrium (the dataset's branches have none such: a branch gives two
-    states at one TP only on either side of a fold, which differ in stability)."""
+    not a second equilibrium (the shipped dataset's branches have none such: a branch gives
+    two states at one TP only on either side of a fold, which differ in stability)."""
     drop = torch.zeros(len(qi), dtype=torch.bool)
     same = torch.nonzero((qi[1:] == qi[:-1]) & ((p[1:] >= 0.5) == (p[:-1] >= 0.5))).flatten()
     for r in same.tolist():

@@ -104,6 +104,31 @@ def test_sweep_end_landmarks_are_the_first_flying_and_last_contact_states():
     assert np.isfinite(lm["top_tp_nm"]).sum() >= 20
 
 
+def test_a_landmark_no_training_design_has_is_not_predicted(small_dataset):
+    """The small dataset's sweeps stop at TP 12 nm, before any onset or contact: its
+    surrogate predicts no onset, end or top (NaN, not exp(0) = 1 nm from an empty fit) and
+    pins its curves to the flying start only.  Reference: the dataset's own rows."""
+    from surrogate.data import LANDMARKS
+    from surrogate.model import SurrogateMLP
+    from surrogate.predict import Surrogate
+
+    dm = EquilibriumDataModule(str(small_dataset), val_fraction=0, test_fraction=0)
+    dm.setup("fit")
+    present = dict(zip(LANDMARKS, dm.normalization["l_present"]))
+    assert present["start_tp_nm"] and present["start_min_spacing_nm"]
+    assert not any(present[k] for k in ("onset_tp_nm", "end_tp_nm", "top_tp_nm"))
+    m = SurrogateMLP(inputs=dm.inputs, targets=dm.targets, normalization=dm.normalization, hidden=8, layers=1)
+    sur = Surrogate.from_members([m], {"fixed_parameters": {}, "tp_range": [0.0, 12.0]})
+    design = {"lube_nm": np.array([1.0]), "steepness": np.array([1.0])}
+    b = sur.boundaries(design)
+    assert np.isnan(b["onset_tp_nm"][0]) and np.isnan(b["end_tp_nm"][0])
+    c = sur.branch_curves(design, n=11)  # pinned at the start: TP 0 and the baseline's d* there
+    assert c["flying"]["tp_nm"][0, 0] == pytest.approx(0.0, abs=1e-5)
+    start = dm.landmark_columns["start_min_spacing_nm"]
+    assert start.min() - 1e-3 < c["flying"]["min_spacing_nm"][0, 0] < start.max() + 1e-3
+    assert np.all(np.isfinite(c["contact"]["tp_nm"]))  # the contact curve: the network's own
+
+
 def test_default_inputs_are_the_parameters_the_dataset_varies(small_dataset, tmp_path):
     """A dataset whose design space also varies sigma (its metadata rewritten) trains on
     sigma too without being told; the shipped two-parameter default stays lube, steepness."""
