@@ -31,7 +31,7 @@ def plot_branch(ax, tp, ds, stable, color, label=None, lw=1.5):
     if not len(tp):
         return
     runs = _runs(stable)
-    labelled = next((r for r in runs if stable[r[0]]), runs[0] if runs else None)
+    labelled = next((r for r in runs if stable[r[0]]), runs[0])
     for a, b in runs:
         hi = min(b + 1, len(tp))  # overlap one point so the line is continuous
         ax.plot(tp[a:hi], ds[a:hi], ls="-" if stable[a] else "--", color=color, lw=lw,
