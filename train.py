@@ -21,17 +21,19 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import torch
 
+from physics.__main__ import cli_error
 from surrogate.training import DEFAULT_CONFIG, cli_main, train_ensemble
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] in ("fit", "validate", "test", "predict") or any(a in ("--print_config",) for a in argv):
         cli_main(argv)
-        return
+        return 0
     ap = argparse.ArgumentParser(description="Train the surrogate ensemble (the main job); see also "
                                              "`python train.py fit --help` for one member through LightningCLI.")
     ap.add_argument("--config", default=DEFAULT_CONFIG)
@@ -42,9 +44,16 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=None, help="solver processes for the verification")
     ap.add_argument("overrides", nargs="*", help="LightningCLI overrides, e.g. --trainer.max_epochs=50 (after --)")
     a = ap.parse_args(argv)
-    torch.set_num_threads(min(2, torch.get_num_threads()))
-    t0 = time.perf_counter()
-    metrics = train_ensemble(a.config, a.members, a.out, tuple(a.overrides), a.plots, a.verify, a.workers)
+    try:
+        _check_args(a)
+        torch.set_num_threads(min(2, torch.get_num_threads()))
+        t0 = time.perf_counter()
+        metrics = train_ensemble(a.config, a.members, a.out, tuple(a.overrides), a.plots, a.verify, a.workers)
+    except (ValueError, OSError) as exc:  # bad options or data, a file that cannot be read or written
+        return cli_error(exc)
+    except KeyboardInterrupt:
+        print("interrupted (finished members are kept: the same command resumes)", file=sys.stderr)
+        return 130
     te, bo, sp = metrics["test"], metrics["boundaries"], metrics["speed"]
     print(f"\nheld-out designs {te['designs']}: d* MAE {te['mae_min_spacing_nm']:.4f} nm "
           f"(through the TP inversion {te['inverted_mae_min_spacing_nm']:.4f} nm), "
@@ -61,7 +70,18 @@ def main(argv=None) -> None:
               f"traces {v['verified_vs_dataset_onset_tp_max_nm']:.4f} nm); {v['solver_equilibria_per_design']:.0f} "
               f"equilibria per design instead of {v['full_trace_equilibria_per_design']:.0f}")
     print(f"surrogate: {a.out}/  report: {a.out}/report/  ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _check_args(a) -> None:
+    for name, low in (("members", 1), ("plots", 0), ("verify", 0)):
+        if getattr(a, name) < low:
+            raise ValueError(f"--{name} must be >= {low}, got {getattr(a, name)}")
+    if a.workers is not None and a.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {a.workers}")
+    if not Path(a.config).is_file():
+        raise FileNotFoundError(2, "config file not found", a.config)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -33,6 +33,8 @@ def equilibrium_record(eq) -> dict:
 def _cmd_solve(args) -> int:
     from . import GridSettings, load_slider, solve_equilibrium
 
+    if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
+        raise ValueError(f"--plot {args.plot}: exists and is not a folder")
     slider = load_slider(args.slider, run=args.run)
     conditions = slider.conditions
     if args.load_gf is not None:
@@ -105,6 +107,16 @@ def _cmd_convert(args) -> int:
     from . import load_slider, save_cml
 
     src, dst = Path(args.source), Path(args.dest)
+    if dst.suffix.lower() == ".json":
+        targets = [dst]
+    elif dst.exists() and not dst.is_dir():
+        raise ValueError(f"{dst}: exists and is not a folder (a CML destination is a folder for rail.dat and "
+                         f"run.dat; a JSON destination ends in .json)")
+    else:
+        targets = [dst / "rail.dat", dst / "run.dat"]
+    existing = [str(t) for t in targets if t.exists()]
+    if existing and not args.force:
+        raise ValueError(f"{', '.join(existing)} already exist(s); use --force to overwrite")
     if src.suffix.lower() == ".dat" or src.is_dir():
         from .cml import regions_slider_from_cml
 
@@ -159,17 +171,31 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("source", help="JSON slider (or built-in name), or CML rail.dat / folder")
     cv.add_argument("dest", help="folder for rail.dat + run.dat, or a .json file")
     cv.add_argument("--run", default=None, help="CML run.dat to go with a rail.dat source")
+    cv.add_argument("--force", action="store_true", help="overwrite existing destination files")
     cv.set_defaults(func=_cmd_convert)
     return ap
+
+
+def cli_error(exc: BaseException) -> int:
+    """The one line (``error: ...`` on stderr) and exit status 2 of an expected error of a
+    command: bad input (ValueError) or a file that cannot be read or written (OSError)."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        text = f"{exc.filename}: {exc.strerror}"
+    else:
+        text = str(exc).strip().replace("\n", " ") or type(exc).__name__
+    print(f"error: {text}", file=sys.stderr)
+    return 2
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, OSError) as exc:
+        return cli_error(exc)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

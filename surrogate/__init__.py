@@ -6,7 +6,8 @@
     verify(sur, {"lube_nm": [1.0], "steepness": [1.1]})   # the solver checks the boundaries
 """
 
-from surrogate.predict import Surrogate
+from surrogate.predict import OutOfDomainWarning, Surrogate
+from surrogate.store import ModelFileError
 from surrogate.verification import Verification, verify
 
-__all__ = ["Surrogate", "Verification", "verify"]
+__all__ = ["ModelFileError", "OutOfDomainWarning", "Surrogate", "Verification", "verify"]

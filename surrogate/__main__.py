@@ -22,14 +22,14 @@ def _ranges(model, overrides: list[str]) -> dict:
             name, rng = item.split("=")
             lo, hi = (float(v) for v in rng.split(":"))
         except ValueError:
-            raise SystemExit(f"--range expects NAME=LO:HI, got {item!r}") from None
+            raise ValueError(f"--range expects NAME=LO:HI, got {item!r}") from None
         if name not in model.design_parameters:
-            raise SystemExit(f"--range: {name!r} is not a design parameter of this surrogate "
+            raise ValueError(f"--range: {name!r} is not a design parameter of this surrogate "
                              f"({list(model.design_parameters)})")
         ranges[name] = (lo, hi)
     missing = [k for k in model.design_parameters if k not in ranges]
     if missing:
-        raise SystemExit(f"no range for {missing}: give --range NAME=LO:HI")
+        raise ValueError(f"no range for {missing}: give --range NAME=LO:HI")
     return ranges
 
 
@@ -60,6 +60,10 @@ def _cmd_screen(a) -> int:
           f"{tm['solver_seconds']:.1f} s for {s['verified']} verified ({s['flagged']} flagged); "
           f"lowest stable flying d* {s['lowest_stable_flying_min_spacing_nm']['min']:.3f}.."
           f"{s['lowest_stable_flying_min_spacing_nm']['max']:.3f} nm")
+    if s["outside_domain"]:
+        print(f"warning: {s['outside_domain']} of {s['designs']} designs lie outside the surrogate's training domain "
+              f"(by parameter: {s['outside_domain_by_parameter']}): their predictions are extrapolations "
+              f"(column in_domain of the table)")
     if a.threshold_nm is not None:
         print(f"predicted to fly stably at d* <= {a.threshold_nm} nm: {s['predicted_below_threshold']} designs"
               + (f"; verified: {s.get('verified_below_threshold')} of {s['verified']} "
@@ -118,7 +122,15 @@ def main(argv=None) -> int:
     act.add_argument("--workers", type=int, default=None)
     act.set_defaults(func=_cmd_active)
     a = ap.parse_args(argv)
-    return a.func(a)
+    from physics.__main__ import cli_error
+
+    try:
+        return a.func(a)
+    except (ValueError, OSError) as exc:  # bad input, a model folder refused, a file not found
+        return cli_error(exc)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -29,8 +29,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import (BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARK_LOG, LANDMARK_RESIDUAL,
-                           LANDMARKS, poly_features, poly_terms)
+from surrogate.data import (
+    BRANCH_COORDINATES,
+    BRANCH_INPUTS,
+    DEFAULT_TARGETS,
+    LANDMARK_LOG,
+    LANDMARK_RESIDUAL,
+    LANDMARKS,
+    poly_features,
+    poly_terms,
+)
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 

@@ -86,10 +86,12 @@ def curves_figure(path, curves, bnd, j, title, verified=None, solver_branches=No
 
 
 def stability_map(path, table: dict, x: str, y: str, color: str = "predicted_onset_min_spacing_nm",
-                  threshold: float | None = None, title: str = "") -> str:
+                  threshold: float | None = None, title: str = "", domain: dict | None = None) -> str:
     """Scatter of a screen over two design parameters, coloured by ``color`` (default the
     lowest stable flying d*: the predicted onset's), verified designs circled, flagged ones
-    crossed, the threshold's contour drawn where the designs allow one."""
+    crossed, designs outside the training domain (``table["in_domain"]``) grey, the
+    threshold's contour drawn where the designs allow one; ``domain`` ({name: (lo, hi)},
+    :attr:`Surrogate.domain`) outlines the training ranges."""
     from physics._io import save_figure
 
     plt = _pyplot()
@@ -110,6 +112,14 @@ def stability_map(path, table: dict, x: str, y: str, color: str = "predicted_ons
             pass
     v = np.asarray(table.get("verified", np.zeros(n, bool)), bool)
     fl = np.asarray(table.get("flagged", np.zeros(n, bool)), bool)
+    out = ~np.asarray(table.get("in_domain", np.ones(n, bool)), bool)
+    if out.any():  # extrapolated designs greyed out
+        handles.append(ax.scatter(xs[out], ys[out], s=max(4.0, min(40.0, 8e4 / max(n, 1))), c="0.75", lw=0,
+                                  rasterized=n > 2000, label=f"outside the training domain ({int(out.sum())})"))
+    if domain and x in domain and y in domain:
+        (x0, x1), (y0, y1) = domain[x], domain[y]
+        handles.append(ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.3", lw=1.2,
+                                                  ls=":", label="training domain")))
     if v.any():
         handles.append(ax.scatter(xs[v], ys[v], s=110, facecolors="none", edgecolors="k", lw=1.8,
                                   label="verified by the solver"))

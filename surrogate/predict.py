@@ -17,6 +17,13 @@ the flying branch: TP, d*, dTP/ds = 0 and P(stable) = 1/2; the end at s = 0.05 o
 contact branch: TP, d*, P(stable) = 1/2), so the fold, the loss of stability and
 :meth:`Surrogate.boundaries` coincide, at the head's much more precise values.
 
+Domain.  Inputs must be finite and physical (design parameters > 0, TP >= 0): anything
+else is a ValueError naming the value.  Every answer carries ``in_domain`` flags (per
+design parameter, and for the query TP) against the training design space and TP range,
+and a query outside it raises an :class:`OutOfDomainWarning`: there the numbers are an
+extrapolation of the network and its polynomial landmark baseline, which the ensemble's
+spread does not measure.
+
 Uncertainty.  ``*_std`` is the standard deviation across ensemble members (population,
 ddof = 0) of each member's output *at the state's branch position*; for boundaries, of
 the members' landmarks.  ``p_stable`` is the mean of the members' sigmoids.
@@ -33,11 +40,34 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from surrogate import store
 from surrogate.data import BRANCH_COORDINATES, BRANCHES, CONTACT_KNOTS, FLYING_KNOTS, LANDMARKS
 from surrogate.model import StackedEnsemble, SurrogateMLP
+from surrogate.store import METADATA_FILE
 
-FORMAT_VERSION = 1
-METADATA_FILE = "surrogate.json"
+
+class OutOfDomainWarning(UserWarning):
+    """A query outside the surrogate's training domain (a design parameter outside the
+    training design space, or TP outside the traced range): the answer is an extrapolation."""
+
+
+def _column(v, name: str) -> torch.Tensor:
+    try:
+        t = v if isinstance(v, torch.Tensor) else torch.as_tensor(_np(v))
+        return t.detach().to(torch.float64)
+    except (TypeError, ValueError, RuntimeError):
+        raise ValueError(f"{name} must be numbers, got {v!r:.80}") from None
+
+
+def _check_physical(name: str, v: torch.Tensor) -> None:
+    """ValueError naming the first non-finite or non-physical value of a query column: the
+    design parameters are positive quantities (thickness, width factor, roughness, energy,
+    load, speed), a heater's TP* is >= 0."""
+    bad = ~torch.isfinite(v) | ((v < 0) if name == "tp_nm" else (v <= 0))
+    if bad.any():
+        first = float(v[bad].reshape(-1)[0])
+        rule = "finite and >= 0" if name == "tp_nm" else "finite and > 0"
+        raise ValueError(f"{name} must be {rule}, got {first!r} ({int(bad.sum())} such value(s))")
 
 
 def _is_torch(designs) -> bool:
@@ -79,36 +109,34 @@ class Surrogate:
         return cls(ens, members[0].inputs, members[0].targets, metadata, members=list(members))
 
     def save(self, path) -> Path:
-        """Write ``path/`` with ``member_K.ckpt`` (Lightning-loadable checkpoints) and
-        ``surrogate.json`` (inputs, targets, normalization, metadata)."""
+        """Write ``path/`` in the safe folder format (:mod:`surrogate.store`): ``member_K.npz``
+        (each member's weights, arrays only) and ``surrogate.json`` (inputs, targets,
+        normalization, metadata and each member's hyperparameters, plain JSON)."""
         if not self.members:
             raise ValueError("only a surrogate built from SurrogateMLP members can be saved")
-        import lightning
+        from physics._io import atomic_write_text
 
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
-        names = []
+        records = []
         for i, m in enumerate(self.members):
-            name = f"member_{i}.ckpt"
-            torch.save({"state_dict": m.state_dict(), "hyper_parameters": dict(m.hparams),
-                        "pytorch-lightning_version": lightning.__version__}, path / name)
-            names.append(name)
-        meta = {**self.metadata, "format_version": FORMAT_VERSION, "members": names, "inputs": list(self.inputs),
-                "targets": list(self.targets), "normalization": dict(self.members[0].hparams["normalization"]),
+            name = f"member_{i}{store.WEIGHTS_SUFFIX}"
+            store.save_member(m, path / name)
+            records.append(store.member_record(m, name))
+        meta = {**self.metadata, "format_version": store.FORMAT_VERSION, "members": records,
+                "inputs": list(self.inputs), "targets": list(self.targets),
+                "normalization": dict(self.members[0].hparams["normalization"]),
                 "saved": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-        (path / METADATA_FILE).write_text(json.dumps(meta, indent=2, default=_json_default), encoding="utf-8")
+        atomic_write_text(path / METADATA_FILE, json.dumps(meta, indent=2, default=_json_default))
         return path
 
     @classmethod
     def load(cls, path) -> "Surrogate":
-        """Load a folder written by :meth:`save` (``python train.py`` writes one)."""
-        path = Path(path)
-        meta_file = path / METADATA_FILE
-        if not meta_file.exists():
-            raise FileNotFoundError(f"{path}: no {METADATA_FILE}; is this a folder written by Surrogate.save?")
-        meta = json.loads(meta_file.read_text(encoding="utf-8"))
-        members = [SurrogateMLP.load_from_checkpoint(path / name, map_location="cpu", weights_only=False)
-                   for name in meta["members"]]
+        """Load a folder written by :meth:`save` (``python train.py`` writes one).  Nothing in
+        the folder is executed: weights are read as arrays, hyperparameters as JSON, and a
+        member file must lie inside the folder (:mod:`surrogate.store`; a refused file raises
+        :class:`~surrogate.store.ModelFileError` naming it)."""
+        members, meta = store.load_members(path)
         return cls.from_members(members, meta)
 
     # -- inputs ---------------------------------------------------------------------------
@@ -137,17 +165,71 @@ class Surrogate:
             raise ValueError("give tp_nm either in designs or as the argument, not both")
         if need_tp and tp_nm is None:
             raise ValueError("no tp_nm: pass it in designs or as tp_nm=...")
-        cols = [torch.as_tensor(_np(designs[c]) if not isinstance(designs[c], torch.Tensor) else designs[c],
-                                dtype=torch.float64).detach() for c in self.design_parameters]
+        names = list(self.design_parameters)
+        cols = [_column(designs[c], c) for c in names]
         if need_tp and tp_nm is not None:
-            cols.append(torch.as_tensor(_np(tp_nm) if not isinstance(tp_nm, torch.Tensor) else tp_nm,
-                                        dtype=torch.float64).detach())
-        cols = torch.broadcast_tensors(*cols)
+            cols.append(_column(tp_nm, "tp_nm"))
+            names.append("tp_nm")
+        for c, v in zip(names, cols):
+            _check_physical(c, v)
+        try:
+            cols = torch.broadcast_tensors(*cols)
+        except RuntimeError:
+            raise ValueError("the design parameters (and tp_nm) do not broadcast together: shapes "
+                             + ", ".join(f"{c} {tuple(v.shape)}" for c, v in zip(names, cols))) from None
         shape = tuple(cols[0].shape)
         flat = [c.reshape(-1) for c in cols]
         d = torch.stack(flat[: len(self.design_parameters)], 1).float()
         tp = flat[-1].float() if need_tp and tp_nm is not None else None
         return d, tp, shape, as_torch
+
+    # -- the training domain ------------------------------------------------------------------
+    @property
+    def domain(self) -> dict:
+        """The training domain: {design parameter: (lo, hi)} (the training design space's
+        ranges; a fixed parameter as (value, value)) and ``tp_nm``: the traced TP range.
+        Empty for a surrogate whose metadata does not record it."""
+        space = self.metadata.get("design_space") or {}
+        out = {}
+        for k in self.design_parameters:
+            v = space.get(k)
+            if isinstance(v, (list, tuple)) and len(v) == 2:
+                out[k] = (float(v[0]), float(v[1]))
+            elif isinstance(v, (int, float)):
+                out[k] = (float(v), float(v))
+        tp = self.metadata.get("tp_range")
+        if isinstance(tp, (list, tuple)) and len(tp) == 2:
+            out["tp_nm"] = (float(tp[0]), float(tp[1]))
+        return out
+
+    def _domain_flags(self, d: torch.Tensor, tp: torch.Tensor | None, shape, what: str) -> dict:
+        """``in_domain_<parameter>`` per design parameter (and ``in_domain_tp_nm`` for a query
+        TP) and ``in_domain`` (all of them), reshaped to ``shape``; warns
+        (:class:`OutOfDomainWarning`) when a query lies outside the training domain."""
+        dom = self.domain
+        cols = dict(zip(self.design_parameters, d.T))
+        if tp is not None:
+            cols["tp_nm"] = tp
+        flags, outside = {}, []
+        for name, v in cols.items():
+            if name in dom:
+                lo, hi = dom[name]
+                tol = 1e-6 * max(abs(lo), abs(hi), 1.0)  # float32 queries at the range's ends
+                ok = (v >= lo - tol) & (v <= hi + tol)
+                n_out = int((~ok).sum())
+                if n_out:
+                    outside.append(f"{name} outside [{lo:g}, {hi:g}] for {n_out} of {len(v)} "
+                                   f"(e.g. {float(v[~ok][0]):g})")
+            else:
+                ok = torch.ones(len(v), dtype=torch.bool)
+            flags[f"in_domain_{name}"] = ok.reshape(shape)
+        flags["in_domain"] = (torch.stack(list(flags.values())).all(0) if flags
+                              else torch.ones(shape, dtype=torch.bool))
+        if outside:
+            warnings.warn(OutOfDomainWarning(f"{what}: queries outside the surrogate's training domain "
+                                             f"(extrapolation; see the in_domain flags): " + "; ".join(outside)),
+                          stacklevel=3)
+        return flags
 
     # -- the branch curves ------------------------------------------------------------------
     def _x(self, d: torch.Tensor, branch: int, s: torch.Tensor) -> torch.Tensor:
@@ -212,10 +294,11 @@ class Surrogate:
 
     def branch_curves(self, designs, n: int = 256) -> dict:
         """Each branch evaluated on ``n`` positions s in [0, 1]: ``{"flying": {...}, "contact": {...}}``
-        with ``s`` (n,), and (N, n) arrays: each target's mean and ``_std``, ``p_stable``."""
+        with ``s`` (n,), and (N, n) arrays: each target's mean and ``_std``, ``p_stable``;
+        and the domain flags ``in_domain``, ``in_domain_<name>`` (N) as in :meth:`predict`."""
         d, _, shape, as_torch = self._parse(designs, need_tp=False)
         s = torch.linspace(0, 1, n)
-        out = {}
+        out = self._domain_flags(d, None, shape, "branch_curves")
         for b, name in enumerate(BRANCHES):
             mean, std, p = _ensemble_stats(*self._eval(d, b, s.expand(len(d), n)))
             res = {"s": s}
@@ -249,6 +332,10 @@ class Surrogate:
           and ``<target>_std`` (B, S): ensemble mean and standard deviation
         * ``p_stable`` (B, S): mean of the members' stability probabilities; ``stable`` (B, S): p >= 0.5
         * ``query_tp_nm`` (B): the query TP
+        * ``in_domain`` (B): whether the query lies in the training domain (every design
+          parameter inside the training design space and TP inside the traced range), and
+          ``in_domain_<name>`` (B) per design parameter and for ``tp_nm``; a query outside
+          it raises an :class:`OutOfDomainWarning` (the answer is an extrapolation)
 
         with S = ``max_states`` and padding NaN (``branch`` -1, ``stable`` False); states are
         ordered flying before contact and by s within a branch.  ``n_grid`` is the number of
@@ -260,7 +347,8 @@ class Surrogate:
         rising-TP sweep is in."""
         d, tp, shape, as_torch = self._parse(designs, tp_nm)
         res = self._states(d, tp, max_states, n_grid, refine)
-        out = {k: v.reshape(*shape, *v.shape[1:]) for k, v in res.items()}
+        out = {k: v.reshape(shape + tuple(v.shape[1:])) for k, v in res.items()}
+        out.update(self._domain_flags(d, tp, shape, "predict"))
         out = _convert(out, as_torch)
         out["branch_names"] = BRANCHES
         return out
@@ -363,7 +451,8 @@ class Surrogate:
         """The stable state the slider is in when TP rises from 0: on the flying branch
         while it is stable (before the onset), then on the contact branch (the stable
         contact state of highest s).  Same fields as :meth:`predict` without the state
-        axis (``branch`` -1 and NaN where no stable state is predicted)."""
+        axis (``branch`` -1 and NaN where no stable state is predicted), with the domain
+        flags."""
         d, tp, shape, as_torch = self._parse(designs, tp_nm)
         res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (96, 48)), kw.pop("refine", 0))
         uniq, inv = _unique_rows(d)
@@ -389,6 +478,7 @@ class Surrogate:
                 pick = torch.where(has, pick, torch.full_like(pick, math.nan))
             out[k] = pick.reshape(shape)
         out["query_tp_nm"] = res["query_tp_nm"].reshape(shape)
+        out.update(self._domain_flags(d, tp, shape, "stable_state"))
         out = _convert(out, as_torch)
         out["branch_names"] = BRANCHES
         return out
@@ -408,7 +498,9 @@ class Surrogate:
         std from each member's own crossing).  ``fold=True`` adds ``fold_tp_nm``, the
         maximum of the mean TP(s) on the flying branch (a consistency check: it equals the
         onset where stability is lost at the fold).  NaN where no boundary is predicted or
-        it lies outside ``tp_range``."""
+        it lies outside ``tp_range``.  ``in_domain`` and ``in_domain_<name>`` say whether each
+        design lies in the training design space (an :class:`OutOfDomainWarning` when one
+        does not)."""
         d, _, shape, as_torch = self._parse(designs, need_tp=False)
         res = self._boundaries(d, n_grid)
         if fold:
@@ -422,7 +514,9 @@ class Surrogate:
             for k in list(res):
                 if k.startswith(which + "_"):
                     res[k] = torch.where(bad, torch.full_like(res[k], math.nan), res[k])
-        return _convert({k: v.reshape(shape) for k, v in res.items()}, as_torch)
+        res = {k: v.reshape(shape) for k, v in res.items()}
+        res.update(self._domain_flags(d, None, shape, "boundaries"))
+        return _convert(res, as_torch)
 
     def _boundaries(self, d: torch.Tensor, n_grid: int) -> dict:
         if hasattr(self.model, "landmarks"):

@@ -122,7 +122,10 @@ def screen(model, designs: dict, threshold_nm: float | None = None, budget: int 
     ensemble's probability that the lowest stable d* is below ``threshold_nm``, a normal
     approximation) when a threshold is given; ``verified``, ``flagged`` and the verified
     ``onset_tp_nm``, ``onset_min_spacing_nm``, ``end_tp_nm``, ``end_min_spacing_nm`` (NaN
-    where not verified); ``selection_rank`` (0 = verified first; -1 = not selected)."""
+    where not verified); ``selection_rank`` (0 = verified first; -1 = not selected);
+    ``in_domain`` and ``in_domain_<parameter>`` (the design lies in the surrogate's training
+    design space: outside it the prediction is an extrapolation, and an
+    :class:`~surrogate.predict.OutOfDomainWarning` is raised)."""
     from surrogate.verification import design_columns, verify
 
     select = select or ("threshold" if threshold_nm is not None else "uncertain")
@@ -145,6 +148,8 @@ def screen(model, designs: dict, threshold_nm: float | None = None, budget: int 
         for q in ("tp_nm", "min_spacing_nm"):
             table[f"predicted_{which}_{q}"] = np.asarray(b[f"{which}_{q}"], float)
             table[f"predicted_{which}_{q}_std"] = np.asarray(b[f"{which}_{q}_std"], float)
+    for k in ("in_domain", *(f"in_domain_{c}" for c in names)):
+        table[k] = np.asarray(b[k], bool)
     mu, sd = table["predicted_onset_min_spacing_nm"], table["predicted_onset_min_spacing_nm_std"]
     if threshold_nm is not None:
         from scipy.special import ndtr
@@ -204,7 +209,7 @@ def write_screen(result: Screen, out_dir, model=None, x: str | None = None, y: s
     with atomic_target(out / "screen.csv") as tmp:
         pcsv.write_csv(table, tmp)
     names = [k for k in result.table if not k.startswith(("predicted_", "onset_", "end_", "p_below", "selection",
-                                                          "verified", "flagged"))]
+                                                          "verified", "flagged", "in_domain"))]
     x = x or names[0]
     y = y or (names[1] if len(names) > 1 else names[0])
     for k in (x, y):
@@ -213,7 +218,8 @@ def write_screen(result: Screen, out_dir, model=None, x: str | None = None, y: s
     t = result.table
     files = {"table": [str(out / "screen.parquet"), str(out / "screen.csv")]}
     title = f"{len(result)} designs, {int(t['verified'].sum())} verified by the solver ({result.select})"
-    files["map"] = stability_map(out / "stability_map.png", t, x, y, threshold=result.threshold_nm, title=title)
+    files["map"] = stability_map(out / "stability_map.png", t, x, y, threshold=result.threshold_nm, title=title,
+                                 domain=getattr(model, "domain", None))
     files["curves"] = []
     if model is not None and result.verification is not None and curves:
         rows = result.verification.rows[:curves]
@@ -233,6 +239,9 @@ def _summary(result: Screen, files: dict) -> dict:
     t = result.table
     v = t["verified"]
     s = {"designs": len(result), "verified": int(v.sum()), "flagged": int(t["flagged"].sum()),
+         "outside_domain": int(np.sum(~t["in_domain"])) if "in_domain" in t else None,
+         "outside_domain_by_parameter": {k[len("in_domain_"):]: int(np.sum(~t[k])) for k in t
+                                         if k.startswith("in_domain_")},
          "select": result.select, "threshold_nm": result.threshold_nm, "timing_s": result.timing, "files": files}
     mu = t["predicted_onset_min_spacing_nm"]
     s["lowest_stable_flying_min_spacing_nm"] = {"min": float(np.nanmin(mu)), "max": float(np.nanmax(mu))}

@@ -25,6 +25,7 @@ from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure
 from surrogate.predict import Surrogate
+from surrogate.store import ModelFileError, load_checkpoint
 from surrogate.verification import SOLVER_TOL_NM, verify
 
 DEFAULT_CONFIG = "configs/default.yaml"
@@ -173,11 +174,20 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
         logging.getLogger(n).setLevel(level)
     dm = cli.datamodule
     dm.setup()
-    loaded = [SurrogateMLP.load_from_checkpoint(p, map_location="cpu", weights_only=False) for p in ckpts]
+    loaded = [_load_member_checkpoint(out, p) for p in ckpts]
     Surrogate.from_members(loaded, {**_metadata(dm, config, ckpts), "val_designs_by_member": val_designs}).save(out)
     info = {"train_seconds": round(time.perf_counter() - t0, 1), "member_test": member_tests,
             "member_checkpoints": ckpts}
     return Surrogate.load(out), dm, info  # what was saved
+
+
+def _load_member_checkpoint(out: Path, ckpt) -> SurrogateMLP:
+    """A member's checkpoint named in its ``done.json``: it must lie inside the run folder
+    ``out`` and is read weights-only (:func:`surrogate.store.load_checkpoint`)."""
+    path = Path(ckpt)
+    if not path.resolve().is_relative_to(out.resolve()):
+        raise ModelFileError(f"{path}: member checkpoint refused: it lies outside the run folder {out}")
+    return load_checkpoint(path)
 
 
 def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",

@@ -57,3 +57,32 @@ def test_convert_refuses_what_regions_cannot_hold(tmp_path, capsys):
     write_rail(dataclasses.replace(rail, crown_m=10e-9), folder / "rail.dat")
     assert main(["convert", str(folder / "rail.dat"), str(tmp_path / "x.json")]) == 2
     assert "cannot be written as JSON regions: it has crown" in capsys.readouterr().err
+
+
+def test_expected_errors_are_one_line_with_status_2(tmp_path, capsys):
+    """An existing destination (convert refuses to overwrite without --force), a plot folder
+    that is a file, a bad option of train.py: one `error: ...` line each, exit status 2."""
+    assert main(["convert", "femto-public", str(tmp_path / "cml")]) == 0
+    capsys.readouterr()
+    assert main(["convert", "femto-public", str(tmp_path / "cml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "already exist" in err and "--force" in err and len(err.splitlines()) == 1
+    assert main(["convert", "femto-public", str(tmp_path / "cml"), "--force"]) == 0
+    capsys.readouterr()
+    (tmp_path / "f.json").write_text("{}")
+    assert main(["convert", str(tmp_path / "cml" / "rail.dat"), str(tmp_path / "f.json")]) == 2
+    assert "f.json already exist" in capsys.readouterr().err
+    (tmp_path / "file").write_text("")
+    assert main(["convert", "femto-public", str(tmp_path / "file")]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err
+    assert main(["solve", "--nx", "41", "--ny", "31", "--plot", str(tmp_path / "file")]) == 2
+    assert "--plot" in capsys.readouterr().err
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for args, text in ((["--members", "0"], "--members must be >= 1, got 0"),
+                       (["--config", str(tmp_path / "none.yaml")], "config file not found")):
+        proc = subprocess.run([sys.executable, "train.py", *args], cwd=root, capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 2 and proc.stderr.startswith("error: ") and text in proc.stderr, proc.stderr[-500:]
+        assert len(proc.stderr.strip().splitlines()) == 1

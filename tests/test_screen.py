@@ -170,5 +170,39 @@ def test_screen_cli_end_to_end_without_solver(tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     assert "64 designs screened" in run.stdout
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["designs"] == 64 and summary["verified"] == 0
+    assert summary["designs"] == 64 and summary["verified"] == 0 and summary["outside_domain"] == 0
     assert (out / "stability_map.png").stat().st_size > 10_000
+    # outside the training ranges: every design flagged, a warning printed and counted
+    run = subprocess.run([sys.executable, "-m", "surrogate", "screen", "--model", str(model), "--samples", "16",
+                          "--budget", "0", "--range", "lube_nm=3:5", "--out", str(out)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "16 of 16 designs lie outside the surrogate's training domain" in run.stdout
+    assert "OutOfDomainWarning" in run.stderr
+    assert json.loads((out / "summary.json").read_text())["outside_domain"] == 16
+
+
+def test_screen_flags_designs_outside_the_training_domain(analytic, tmp_path):
+    """Reference: the analytic surrogate's training design space (lube 0.8..1.2): lube 3..5
+    (the issue's `--range lube_nm=3:5`) is outside for every design; the table says so per
+    design and parameter, the summary counts them, a warning is raised."""
+    from surrogate.predict import OutOfDomainWarning
+
+    d = {"lube_nm": np.array([1.0, 3.0, 5.0, 1.1]), "steepness": np.array([1.0, 1.0, 1.0, 1.3])}
+    with pytest.warns(OutOfDomainWarning, match="lube_nm outside"):
+        res = screen(analytic, d, budget=0)
+    assert res.table["in_domain"].tolist() == [True, False, False, False]
+    assert res.table["in_domain_lube_nm"].tolist() == [True, False, False, True]
+    assert res.table["in_domain_steepness"].tolist() == [True, True, True, False]
+    s = write_screen(res, tmp_path, analytic)
+    assert s["outside_domain"] == 3 and s["outside_domain_by_parameter"] == {"lube_nm": 2, "steepness": 1}
+    assert "in_domain" in (tmp_path / "screen.csv").read_text().splitlines()[0]
+
+
+def test_surrogate_cli_errors_are_one_line(tmp_path):
+    """Expected errors of `python -m surrogate` are one `error: ...` line and exit status 2."""
+    for args, text in ((["screen", "--model", str(tmp_path / "none")], "no surrogate.json"),):
+        run = subprocess.run([sys.executable, "-m", "surrogate", *args], cwd=ROOT, capture_output=True, text=True,
+                             timeout=120)
+        assert run.returncode == 2 and run.stderr.startswith("error: ") and text in run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1, run.stderr

@@ -15,6 +15,7 @@ import torch
 from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARKS, EquilibriumDataModule, add_branch_frac
 from surrogate.model import SurrogateMLP
 from surrogate.predict import Surrogate
+from surrogate.store import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASET = ROOT / "datasets" / "femto-small"
@@ -208,7 +209,7 @@ def test_normalization_is_in_the_checkpoint_and_used_on_load(tmp_path):
     trainer.fit(model, datamodule=dm)
     ckpt = tmp_path / "m.ckpt"
     trainer.save_checkpoint(ckpt)
-    loaded = SurrogateMLP.load_from_checkpoint(ckpt, weights_only=False)
+    loaded = load_checkpoint(ckpt)  # weights-only (surrogate.store)
     assert loaded.hparams.normalization == dm.normalization
     np.testing.assert_allclose(loaded.y_std.numpy(), dm.normalization["y_std"], rtol=1e-6)
     x = torch.tensor([[1.0, 1.0, 0.0, 0.3]])
@@ -219,13 +220,22 @@ def test_normalization_is_in_the_checkpoint_and_used_on_load(tmp_path):
 
 
 def test_ensemble_mean_std_shapes_and_types(tmp_path):
-    """Reference: three members with different seeds must disagree (std > 0); numpy in gives
+    """Reference: three members with different seeds disagree along the branches (std > 0),
+    except where the curves are pinned to the landmark head (the flying branch's start s = 0
+    and onset s = 1/2, the contact branch's top s = 1): untrained heads are their (zero)
+    baseline, the same in every member, so there the spread is exactly 0.  Numpy in gives
     numpy out, torch in gives torch out, with the documented shapes; save/load round trips."""
     sur = Surrogate.from_members([_member(k) for k in range(3)], {"fixed_parameters": {}})
     designs = {"lube_nm": np.array([0.9, 1.0, 1.1]), "steepness": np.array([1.0, 1.0, 1.2])}
-    c = sur.branch_curves(designs, n=32)
-    assert c["flying"]["min_spacing_nm"].shape == (3, 32) and c["contact"]["p_stable"].shape == (3, 32)
-    assert np.all(c["flying"]["min_spacing_nm_std"] > 0)
+    c = sur.branch_curves(designs, n=33)  # s = k / 32: the pins at 0, 1/2 and 1 are nodes
+    assert c["flying"]["min_spacing_nm"].shape == (3, 33) and c["contact"]["p_stable"].shape == (3, 33)
+    s = np.asarray(c["flying"]["s"])
+    for branch, pinned in (("flying", (0.0, 0.5)), ("contact", (1.0,))):
+        at = np.isin(s, pinned)
+        for t in ("tp_nm", "min_spacing_nm"):
+            std = c[branch][f"{t}_std"]
+            np.testing.assert_allclose(std[:, at], 0.0, atol=1e-5)
+            assert np.all(std[:, ~at] > 0), (branch, t)
     res = sur.predict(designs, tp_nm=np.array([1.0, 5.0, 9.0]))
     assert isinstance(res["min_spacing_nm"], np.ndarray) and res["min_spacing_nm"].shape == (3, 3)
     assert res["n_states"].shape == (3,) and res["min_spacing_nm_std"].shape == (3, 3)
@@ -236,7 +246,7 @@ def test_ensemble_mean_std_shapes_and_types(tmp_path):
     assert isinstance(b["onset_tp_nm"], torch.Tensor) and b["onset_tp_nm"].shape == (3,)
     sur.save(tmp_path / "sur")
     again = Surrogate.load(tmp_path / "sur")
-    np.testing.assert_allclose(again.branch_curves(designs, n=32)["contact"]["tp_nm"], c["contact"]["tp_nm"],
+    np.testing.assert_allclose(again.branch_curves(designs, n=33)["contact"]["tp_nm"], c["contact"]["tp_nm"],
                                rtol=1e-6)
 
 
@@ -393,7 +403,10 @@ def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
     assert r["min_spacing_nm"][0] == pytest.approx(9.5 + 8 * 0.6 / 160, abs=2e-3)
     top = sur.predict(design, np.array([45.0]))
     assert top["n_states"][0] == 1 and top["branch"][0, 0] == 1 and 1.0 < top["s"][0, 0] < 1.1
-    assert sur.predict(design, np.array([-0.5, 45.5]))["n_states"].tolist() == [0, 0]
+    with pytest.warns(UserWarning, match="outside the surrogate's training domain"):
+        assert sur.predict(design, np.array([45.5]))["n_states"].tolist() == [0]  # beyond the range: none
+    with pytest.raises(ValueError, match="tp_nm must be finite and >= 0"):  # a heater's TP* is not negative
+        sur.predict(design, np.array([-0.5]))
     bare = Surrogate(PinnedEnds(start_tp=0.6, top_tp=44.5), BRANCH_INPUTS, DEFAULT_TARGETS,
                      metadata={"fixed_parameters": {}})
     assert bare.stable_state(design, np.array([0.0, 45.0]))["branch"].tolist() == [-1, -1]
@@ -451,5 +464,65 @@ def test_train_py_fit_through_lightning_cli(tmp_path):
     ckpts = list(tmp_path.rglob("*.ckpt"))
     assert configs and ckpts, sorted(str(p) for p in tmp_path.rglob("*"))
     assert "max_designs: 8" in configs[0].read_text()
-    m = SurrogateMLP.load_from_checkpoint(ckpts[0], weights_only=False)
+    m = load_checkpoint(ckpts[0])
     assert m.hparams.normalization is not None and m.hparams.hidden == 16
+
+
+def _in_domain_model():
+    return Surrogate(ParabolaEnsemble(), BRANCH_INPUTS, DEFAULT_TARGETS,
+                     metadata={"fixed_parameters": {}, "tp_range": [0.0, 45.0],
+                               "design_space": {"lube_nm": [0.5, 1.5], "steepness": [0.8, 1.25]}})
+
+
+def test_non_finite_or_non_physical_queries_are_errors_naming_the_value():
+    """Design parameters are positive physical quantities, TP* >= 0: anything else (NaN,
+    inf, lube -1 -- which used to give a 'stable' state) is a ValueError naming the value."""
+    sur = _in_domain_model()
+    one = {"lube_nm": np.array([1.0]), "steepness": np.array([1.0])}
+    for bad, match in ((np.nan, r"lube_nm must be finite and > 0, got nan"), (-1.0, r"lube_nm .* got -1.0"),
+                       (np.inf, r"lube_nm .* got inf"), (0.0, r"lube_nm .* got 0.0")):
+        for call in (lambda d: sur.predict(d, tp_nm=[10.0]), sur.boundaries, lambda d: sur.stable_state(d, [5.0]),
+                     sur.branch_curves):
+            with pytest.raises(ValueError, match=match):
+                call({**one, "lube_nm": np.array([1.0, bad])})
+    with pytest.raises(ValueError, match=r"tp_nm must be finite and >= 0, got -2.0"):
+        sur.predict(one, tp_nm=[1.0, -2.0])
+    with pytest.raises(ValueError, match=r"tp_nm .* got nan"):
+        sur.predict(one, tp_nm=torch.tensor([float("nan")]))
+    with pytest.raises(ValueError, match="steepness must be numbers"):
+        sur.boundaries({**one, "steepness": ["steep"]})
+    with pytest.raises(ValueError, match="do not broadcast"):
+        sur.boundaries({"lube_nm": np.ones(3), "steepness": np.ones(2)})
+
+
+def test_every_answer_says_whether_it_lies_in_the_training_domain():
+    """Reference: the training design space in the metadata (lube 0.5..1.5, steepness
+    0.8..1.25, TP 0..45): the flags per parameter, the warning naming the parameter and
+    its range, and no warning inside (the range's ends are inside)."""
+    import warnings
+
+    from surrogate.predict import OutOfDomainWarning
+
+    sur = _in_domain_model()
+    inside = {"lube_nm": np.array([0.5, 1.5]), "steepness": np.array([0.8, 1.25])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        b = sur.boundaries(inside)
+        r = sur.predict(inside, tp_nm=np.array([0.0, 45.0]))
+    assert b["in_domain"].tolist() == [True, True] and r["in_domain"].tolist() == [True, True]
+    out = {"lube_nm": np.array([1.0, 5.0, 1.0]), "steepness": np.array([1.0, 1.0, 0.5])}
+    with pytest.warns(OutOfDomainWarning, match=r"lube_nm outside \[0.5, 1.5\] for 1 of 3 \(e.g. 5\)"):
+        b = sur.boundaries(out)
+    assert b["in_domain"].tolist() == [True, False, False]
+    assert b["in_domain_lube_nm"].tolist() == [True, False, True]
+    assert b["in_domain_steepness"].tolist() == [True, True, False]
+    with pytest.warns(OutOfDomainWarning, match=r"tp_nm outside \[0, 45\]"):
+        r = sur.predict({"lube_nm": np.array([[1.0]]), "steepness": np.ones((1, 1))}, tp_nm=np.array([10.0, 50.0]))
+    assert r["in_domain"].shape == (1, 2) and r["in_domain_tp_nm"].tolist() == [[True, False]]
+    with pytest.warns(OutOfDomainWarning):
+        st = sur.stable_state({k: torch.tensor(v) for k, v in out.items()}, tp_nm=torch.tensor([5.0]))
+    assert isinstance(st["in_domain"], torch.Tensor) and st["in_domain"].tolist() == [True, False, False]
+    with pytest.warns(OutOfDomainWarning):
+        c = sur.branch_curves(out, n=8)
+    assert c["in_domain"].tolist() == [True, False, False]
+    assert sur.domain == {"lube_nm": (0.5, 1.5), "steepness": (0.8, 1.25), "tp_nm": (0.0, 45.0)}
