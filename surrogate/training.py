@@ -297,13 +297,22 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     # through the TP inversion: of the predicted states at the point's TP on its branch,
     # the one nearest its position, if within S_MATCH of it (a state the surrogate does not
     # find counts as missed -- not as the error of another state on the same branch at that
-    # TP, e.g. the flying branch's start for a point on its unstable tail)
-    st = sur.predict({c: cols[c][m] for c in sur.design_parameters}, cols["tp_nm"][m])
-    ds = np.abs(st["s"] - cols["branch_frac"][m][:, None])
-    cand = np.where((st["branch"] == br[:, None]) & (ds <= S_MATCH), ds, np.inf)
+    # TP, e.g. the flying branch's start for a point on its unstable tail; so does a solver state
+    # at TP < 0, where that tail can dip and no query may ask)
+    tp = cols["tp_nm"][m]
+    ok = tp >= 0
+    st = sur.predict({c: cols[c][m][ok] for c in sur.design_parameters}, tp[ok])
+    ds = np.abs(st["s"] - cols["branch_frac"][m][ok][:, None])
+    cand = np.full((len(tp), ds.shape[1]), np.inf)
+    cand[ok] = np.where((st["branch"] == br[ok][:, None]) & (ds <= S_MATCH), ds, np.inf)
     j = cand.argmin(1)
     found = np.isfinite(cand.min(1))
-    pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
+
+    def pick(k):
+        v = np.full(len(tp), np.nan)
+        v[ok] = st[k][np.arange(int(ok.sum())), j[ok]]
+        return v
+
     res["inverted_found_fraction"] = float(found.mean())
     res["inverted_mae_min_spacing_nm"] = float(np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m])[found].mean())
     res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable)[found].mean())
