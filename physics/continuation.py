@@ -343,7 +343,10 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     crossing).  ``progress=True`` shows a progress bar (tqdm), or pass a callable taking
     the fraction done.  ``max_boundaries`` ends the sweep after that many stability
     changes.  A sweep that cannot continue says where and why (``converged`` is False,
-    ``message``), keeping the points it found.
+    ``message``), keeping the points it found; one whose first point has no equilibrium
+    returns a Branch holding that failed point and the reason.  Without ``start`` the first
+    point is a cold start (:func:`physics.solve_equilibrium`: the flying state at
+    ``tp_nm[0]`` where it exists, else the state in solid contact).
     """
     settings = settings or ContinuationSettings()
     solver = solver or SolverSettings()
@@ -421,7 +424,12 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
                    settings: ContinuationSettings | None = None) -> BranchSet:
     """Trace a design through lubricant contact: the flying branch from TP = ``tp_nm[0]``
     through its fold (the onset A), then the solid-contact branch the slider jumps to,
-    up to ``tp_nm[1]`` and down until it loses stability (the end C)."""
+    up to ``tp_nm[1]`` and down until it loses stability (the end C).
+
+    The first branch starts at the cold start at ``tp_nm[0]`` (see
+    :func:`physics.solve_equilibrium`); a range that begins past the fold, where no flying
+    state exists, starts on the contact branch (its points have d* < 0) and has no onset.
+    If even that first point has no equilibrium, ``flying`` is a failed Branch saying why."""
     kw = dict(interface=interface, profile=profile, conditions=conditions, grid=grid, settings=settings)
     t0, t1 = tp_nm
     flying = sweep_protrusion(slider, (t0, t1), **kw)

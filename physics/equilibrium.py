@@ -17,7 +17,7 @@ y = B side, torques about the pivot are positive in the sense that increases pit
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -148,6 +148,15 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
     return _Balance(G, G_P, G_v, sh, info)
 
 
+def body_spacing(model: ReynoldsModel, v) -> float:
+    """Minimum nodal spacing (m) of the slider body at attitude ``v``: the ABS plane and its
+    recesses (raised regions included), without the thermal protrusion.  On air alone a body
+    driven to the air-bearing floor has crashed; a protrusion tip that reaches the floor
+    while the body flies has not (the air there sees the floor, the rest carries the load)."""
+    v = np.asarray(v, float)
+    return float((model.node_h0 + model.node_c[:, :3] @ v[:3]).min() * H_REF)
+
+
 @dataclass
 class NewtonResult:
     p_int: np.ndarray
@@ -174,10 +183,13 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
     With ``pressure_first`` (a cold start from ambient pressure, where the attitude
     sensitivities of the pressure vanish and the bordered system is singular), the first
     steps solve the pressure alone until the step is below that value.  With
-    ``crash_spacing`` (m), three iterates in a row whose minimum spacing is below it stop
-    the iteration: the slider is being driven into the disk.  ``constraint`` = (t, u0)
-    adds the pseudo-arclength equation t . (u - u0) = 0 in the scaled free variables u
-    (one more free variable than balance equations: continuation).
+    ``crash_spacing`` (m), three iterates in a row whose minimum spacing of the slider body
+    (:func:`body_spacing`: the ABS and its recesses, without the thermal protrusion) is
+    below it stop the iteration: the slider is being driven into the disk.
+    ``constraint`` = (t, u0) adds the pseudo-arclength equation t . (u - u0) = 0 in the
+    scaled free variables u (one more free variable than balance equations: continuation).
+    A run that stops early, in whichever phase, returns ``converged`` False and a message;
+    ``bal`` is None when it stopped before the bordered phase.
     """
     scale = _var_scale(model)
     all_free = list(free)
@@ -233,10 +245,10 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
         p = p + alpha * dp
         v = v + alpha * dv
         if crash_spacing is not None:
-            hmin = float((model.node_h0 + model.node_c @ v).min() * H_REF)
+            hmin = body_spacing(model, v)
             crashed = crashed + 1 if hmin < crash_spacing else 0
             if crashed >= 3:
-                return NewtonResult(p, v, False, it, nfac, f"CRASH: minimum spacing {hmin / NM:.3g} nm",
+                return NewtonResult(p, v, False, it, nfac, f"CRASH: minimum body spacing {hmin / NM:.3g} nm",
                                     lu, last_ev, last_bal)
         if len(free) < len(all_free):
             if step_norm < pressure_first:
@@ -430,8 +442,13 @@ def sensitivity(nr: NewtonResult) -> tuple[np.ndarray, np.ndarray]:
     """(dG/dv (3, 4), dP/dv (n, 4)) in SI with the pressure re-equilibrated, from the
     factorization held by ``nr`` (implicit function theorem; computed once per point).
     dG/dv[:, :3] is the Schur complement behind the stiffness, column 3 the response to TP;
-    together they give the continuation tangent and the predictors."""
+    together they give the continuation tangent and the predictors.  Raises ``ValueError``
+    when ``nr`` holds no factorization of the bordered system (a Newton run that stopped in
+    its pressure-only phase or on a singular factor, or a released point)."""
     if nr.sens is None:
+        if nr.lu is None or nr.ev is None or nr.ev.R_v is None or nr.bal is None or nr.bal.G_v is None:
+            raise ValueError("no sensitivities: the Newton result holds no factorization of the bordered "
+                             f"system ({nr.message or 'released'})")
         dP = nr.lu.solve(-nr.ev.R_v)
         nr.sens = (nr.bal.G_v + nr.bal.G_P @ dP, dP)
     return nr.sens
@@ -444,12 +461,51 @@ def _stability(K: np.ndarray):
     return eig, float(np.linalg.det(K)), float(sym.min()), bool(np.all(eig.real > 0))
 
 
-def default_start(slider) -> np.ndarray:
-    """Cold-start attitude: 15 nm at the trailing edge, 100 µrad pitch, zero roll."""
-    return np.array([15e-9, 100e-6, 0.0])
+def _stiffness(model: ReynoldsModel, nr: NewtonResult):
+    """(K, eigenvalues, det K, min symmetric eigenvalue, stable) at a converged point; NaN
+    (and not stable) for a point that did not converge, whatever phase it stopped in."""
+    nan = (np.full((3, 3), np.nan), np.full(3, np.nan), math.nan, math.nan, False)
+    if not nr.converged:
+        return nan
+    try:
+        K = stiffness_from_schur(model, sensitivity(nr)[0][:, :3])
+        if not np.all(np.isfinite(K)):
+            return nan
+        return (K, *_stability(K))
+    except (ValueError, RuntimeError, np.linalg.LinAlgError):
+        return nan
+
+
+NOMINAL_CLEARANCE_M = 15e-9  # the cold start's spacing at the trailing edge and its least spacing anywhere
+_START_PITCH = 100e-6
+
+
+def default_start(slider, model: ReynoldsModel | None = None, protrusion_nm: float = 0.0) -> np.ndarray:
+    """Cold-start attitude (h_te, pitch, roll): 15 nm at the trailing edge, 100 µrad pitch,
+    zero roll.  Given the ``model``, h_te is raised where needed so that the slider clears the
+    disk by that nominal 15 nm everywhere at TP = ``protrusion_nm``: a thermal protrusion (or
+    a region raised above the ABS plane) would otherwise cut into the disk at the start."""
+    q = np.array([NOMINAL_CLEARANCE_M, _START_PITCH, 0.0])
+    if model is not None:
+        hmin = float(model.node_spacing(np.append(q, protrusion_nm * NM)).min())
+        if hmin < NOMINAL_CLEARANCE_M:
+            q[0] += NOMINAL_CLEARANCE_M - hmin  # the spacing is h_te + (the rest) everywhere
+    return q
+
+
+def _contact_start(model: ReynoldsModel, extra, tp_m: float) -> np.ndarray:
+    """Cold-start attitude in solid contact: the nominal pitch, the protrusion one roughness
+    sigma into the asperities (the stable contact states of the study lie around there)."""
+    q = np.array([NOMINAL_CLEARANCE_M, _START_PITCH, 0.0])
+    d = extra.min_spacing(np.append(q, tp_m))
+    q[0] += -extra.params.sigma_m - d
+    return q
 
 
 def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float, extra=None) -> Equilibrium:
+    """The :class:`Equilibrium` of a Newton result.  Never raises for a result that did not
+    converge (whatever phase it stopped in): that one comes back with ``converged`` False,
+    its message, and NaN stiffness and eigenvalues."""
     pa, L, B = model.pa, model.L, model.B
     p, v = nr.p_int, nr.v
     ev = model.evaluate(p, v, jacobian=False)
@@ -466,13 +522,7 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
     for k, val in bal.extra.items():
         (torques if k.endswith(("_pitch", "_roll")) else forces)[k] = float(val)
     forces["net_vertical"] = float(bal.G[0] * pa * L * B)
-    if nr.lu is not None:
-        S = sensitivity(nr)[0][:, :3]
-        K = stiffness_from_schur(model, S)
-        eig, det, smin, stable = _stability(K)
-    else:
-        K = np.full((3, 3), np.nan)
-        eig, det, smin, stable = np.full(3, np.nan), math.nan, math.nan, False
+    K, eig, det, smin, stable = _stiffness(model, nr)
     dmin = float(model.node_spacing(v).min())
     if extra is not None:
         dmin = min(dmin, extra.min_spacing(v))
@@ -523,6 +573,139 @@ def _tangent_predict(model, p, v, tp_new, conditions, extra):
     return p + alpha * dp, v_out
 
 
+def _air_floor_verdict(model: ReynoldsModel, conditions, nr: NewtonResult, crash: float | None) -> NewtonResult:
+    """On air alone (``crash`` = the air-bearing floor) a slider body driven to the floor has
+    crashed: the air bearing cannot carry the load.  A protrusion tip at the floor while the
+    body flies is a valid (air-only) equilibrium; its message says so."""
+    if crash is None:
+        return nr
+    body = body_spacing(model, nr.v)
+    if nr.message.startswith("CRASH") or (nr.converged and body <= crash):
+        nr.converged = False
+        nr.message = (f"the air bearing cannot carry the load of {conditions.load_gf:.3g} gf: the slider "
+                      f"is driven into the disk (minimum spacing of the slider body {body / NM:.3g} nm); add "
+                      f"interfacial forces (interface=...) or lower the load")
+    elif nr.converged:
+        hmin = float(model.node_spacing(nr.v).min())
+        if hmin <= crash:
+            nr.message = (f"converged (the protrusion reaches the {crash / NM:.2g} nm air-bearing floor, minimum "
+                          f"spacing {hmin / NM:.3g} nm, while the slider body clears the disk by {body / NM:.3g} "
+                          f"nm: on air alone nothing acts there but the floor; interface=... adds contact)")
+    return nr
+
+
+# cold start (see solve_equilibrium)
+_COLD_MAX_ITER = 20  # a direct cold start converges in ~10 iterations; one that has not by 20 falls back
+_CONTACT_MAX_ITER = 30  # from the start in contact: ~15
+_HOMOTOPY_STEP_NM = 5.0  # largest TP step of the cold-start homotopy
+_HOMOTOPY_MAX_ITER = 12  # per warm-started homotopy step (they take ~4)
+_HOMOTOPY_MAX_FAILURES = 3  # failed steps (each halves the step) before the homotopy gives up
+
+
+def _on_flying_branch(model, nr: NewtonResult, extra) -> bool:
+    """A flying state: converged, and with interfacial forces also stable and out of solid
+    contact (d* > 0; the contact branch has d* < 0).  On air alone any converged state."""
+    if not nr.converged:
+        return False
+    return extra is None or (_stiffness(model, nr)[4] and extra.min_spacing(nr.v) > 0)
+
+
+def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extra, tp_m: float,
+                crash: float | None) -> NewtonResult:
+    """The cold start of :func:`solve_equilibrium` at TP = ``tp_m`` (m): the NewtonResult to
+    report, its iterations and factorizations summed over every attempt."""
+    cost = [0, 0]
+    capped = replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
+
+    def run(p0, v0, s, pressure_first=None):
+        nr = newton(model, p0, v0, (0, 1, 2), conditions, s, extra, pressure_first=pressure_first,
+                    crash_spacing=crash)
+        _air_floor_verdict(model, conditions, nr, crash)
+        cost[0] += nr.iterations
+        cost[1] += nr.factorizations
+        return nr
+
+    def cold(q, tp, s):
+        return run(np.ones(model.n), np.append(q, tp), s, pressure_first=0.1)
+
+    def homotopy():
+        """Warm-started steps in TP from the heater-off flying state: (result, why it stopped)."""
+        cur = cold(default_start(model.slider, model, 0.0), 0.0, settings)
+        if not _on_flying_branch(model, cur, extra):
+            return cur, f"no flying state at TP = 0 to start from ({cur.message})"
+        step = tp_m / max(1, math.ceil(abs(tp_m) / (_HOMOTOPY_STEP_NM * NM)))
+        s = replace(settings, max_iter=min(settings.max_iter, _HOMOTOPY_MAX_ITER))
+        failures = 0
+        while cur.v[3] != tp_m:
+            tp_next = tp_m if abs(tp_m - cur.v[3]) <= abs(step) * (1 + 1e-9) else cur.v[3] + step
+            p0, v0 = _tangent_predict(model, cur.p_int, cur.v, tp_next, conditions, extra)
+            cost[1] += 1
+            nxt = run(p0, v0, s)
+            if _on_flying_branch(model, nxt, extra):
+                cur = nxt
+                continue
+            failures += 1
+            step /= 2
+            if failures >= _HOMOTOPY_MAX_FAILURES:
+                why = nxt.message if not nxt.converged else (
+                    f"it lands on an {'unstable' if not _stiffness(model, nxt)[4] else 'contact'} state")
+                return nxt, (f"the flying branch was followed up to TP = {cur.v[3] / NM:.4g} nm; the step to "
+                             f"{tp_next / NM:.4g} nm fails: {why}")
+        return cur, ""
+
+    def done(nr, note=""):
+        nr.iterations, nr.factorizations = cost
+        if note and nr.converged:
+            nr.message = f"{nr.message} ({note})"
+        return nr
+
+    # 1. Newton straight from an attitude that clears the disk by the nominal clearance
+    tried = []
+    direct = cold(default_start(model.slider, model, tp_m / NM), tp_m, settings if tp_m == 0 else capped)
+    if _on_flying_branch(model, direct, extra):
+        return done(direct)
+    tried.append(("direct start", direct, direct.message))
+    if tp_m == 0 and extra is None:
+        return done(direct)  # nothing else to try: TP = 0 is where the homotopy would start
+    # 2. the flying branch by homotopy in TP: on air alone whenever the direct start failed;
+    #    with interface forces when it landed on an equilibrium that is not a flying state
+    #    (e.g. the unstable one beside the fold: the flying state then exists at this TP)
+    homotopy_done = False
+    if tp_m != 0 and (extra is None or direct.converged):
+        hom, why = homotopy()
+        homotopy_done = True
+        if not why:
+            return done(hom, "cold start by homotopy in TP from the heater-off state")
+        tried.append(("homotopy in TP", hom, why))
+    if extra is not None:
+        # 3. past the fold of the flying branch: the state in solid contact (the direct start
+        #    may have found it already), from a start with the protrusion in contact
+        contact = direct
+        if not (direct.converged and _stiffness(model, direct)[4]):
+            contact = cold(_contact_start(model, extra, tp_m), tp_m,
+                           replace(settings, max_iter=min(settings.max_iter, _CONTACT_MAX_ITER)))
+        if contact.converged and _stiffness(model, contact)[4]:
+            if extra.min_spacing(contact.v) > 0:  # it rose to the flying state
+                return done(contact, "cold start from a start in contact")
+            return done(contact, "in solid contact: a cold start found no flying state at this TP")
+        tried.append(("start in contact", contact, contact.message))
+        if not homotopy_done and tp_m != 0:
+            hom, why = homotopy()
+            if not why:
+                return done(hom, "cold start by homotopy in TP from the heater-off state")
+            tried.append(("homotopy in TP", hom, why))
+    # no stable state found: an unstable equilibrium is still an answer, else say why not
+    for label, nr, _ in tried:
+        if nr.converged:
+            return done(nr, f"unstable; found by the {label}: no stable state was found from a cold start")
+    first = tried[0][1]
+    if len(tried) > 1:
+        crashed = [msg for _, _, msg in tried if msg.startswith("the air bearing cannot carry")]
+        first.message = (f"{crashed[0]}. " if crashed else "") + "no equilibrium found from a cold start: " + "; ".join(
+            f"{label}: {msg}" for label, _, msg in tried)
+    return done(first)
+
+
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
                       protrusion_nm: float = 0.0, profile="B", interface=None,
                       start: Equilibrium | None = None,
@@ -536,32 +719,57 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     ``interface`` (:class:`physics.InterfaceParams`) adds adhesion, contact and friction;
     without it the slider flies on air alone.  The result always comes back; check
     ``converged`` and ``message``.
+
+    A cold start (no ``start``, or one on another grid) returns the flying state, the one
+    continuous in TP with the heater-off (TP = 0) flying state, where it exists:
+
+    1. Newton from ambient pressure at :func:`default_start`: 15 nm at the trailing edge,
+       100 µrad pitch, h_te raised so that the slider (protrusion and any region above the
+       ABS plane included) clears the disk by 15 nm everywhere.  On air alone a converged
+       state is the answer; with ``interface`` it must also be stable and out of solid
+       contact (d* > 0).  At TP = 0 this is the cold start as it always was.
+    2. Otherwise a homotopy in TP: the heater-off state, then warm starts (the branch
+       tangent as predictor) in steps of at most 5 nm up to the TP asked for.  On air alone
+       whenever step 1 failed; with ``interface`` when step 1 converged on another state
+       (the unstable one just past the fold of the flying branch, or a contact state),
+       which says the flying state may well exist at this TP.
+    3. With ``interface``, where the flying state does not exist (past the fold of the
+       flying branch, the onset of instability) or was not found: the stable state in
+       solid contact (d* < 0, the one the slider jumps to at the fold), from a start with
+       the protrusion one roughness sigma into the disk.
+
+    So in the bistable TP range below the fold the flying state is returned, above it the
+    contact state; within a fraction of a nm of the fold, where steps 1 and 2 can miss the
+    flying state, the contact state may come instead (follow the branch with
+    :func:`physics.sweep_protrusion` for the exact picture).  A state found by step 2 or 3
+    says so in ``message``; ``iterations`` and ``factorizations`` count every attempt.
+    With no stable state found, a converged unstable one is returned (``stable`` False);
+    with none converged, ``converged`` is False and ``message`` says why each attempt
+    failed (stiffness and eigenvalues NaN).
+
+    On air alone a slider whose body (the ABS without the thermal protrusion) is driven to
+    the 0.3 nm air-bearing floor has crashed: ``converged`` False, the air bearing cannot
+    carry the load.  A protrusion tip at the floor with the body flying is an equilibrium
+    of the air-only model (``message`` notes it).
     """
     _check_profile_tp(protrusion_nm)
     conditions = conditions or slider.conditions
     settings = settings or SolverSettings()
     model = get_model(slider, conditions, grid, profile)
     extra = get_interface(model, interface)
-    predictor_factorizations = 0
+    # on air alone a slider driven to the air-bearing floor has crashed: say so
+    crash = AIR_FLOOR_M if extra is None else None
     if start is not None and start._model is not None and start._model.shape == model.shape:
         p0, v0 = start._p.copy(), start._v.copy()
+        predictor_factorizations = 0
         if v0[3] != protrusion_nm * NM:
             # first-order (tangent) predictor along the branch: keeps a warm start on the
             # branch it started from instead of letting Newton fall onto a neighbour
             p0, v0 = _tangent_predict(model, p0, v0, protrusion_nm * NM, conditions, extra)
             predictor_factorizations = 1
+        nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra, crash_spacing=crash)
+        nr.factorizations += predictor_factorizations
+        _air_floor_verdict(model, conditions, nr, crash)
     else:
-        p0 = np.ones(model.n)
-        v0 = np.concatenate([default_start(slider), [protrusion_nm * NM]])
-    # on air alone a slider driven to the air-bearing floor has crashed: say so
-    crash = AIR_FLOOR_M if extra is None else None
-    nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra,
-                pressure_first=None if start is not None else 0.1, crash_spacing=crash)
-    nr.factorizations += predictor_factorizations
-    hmin = float(model.node_spacing(nr.v).min())
-    if crash is not None and (nr.message.startswith("CRASH") or (nr.converged and hmin <= crash)):
-        nr.converged = False
-        nr.message = (f"the air bearing cannot carry the load of {conditions.load_gf:.3g} gf: the slider "
-                      f"is driven into the disk (minimum spacing {hmin / NM:.3g} nm); add interfacial "
-                      f"forces (interface=...) or lower the load")
+        nr = _cold_solve(model, conditions, settings, extra, protrusion_nm * NM, crash)
     return build_equilibrium(model, conditions, nr, protrusion_nm, extra)
