@@ -17,30 +17,80 @@ sample (a *design*) is traced along TP with :func:`physics.trace_branches`, so f
 unstable equilibria and the contact branch are all in the data.
 
 On disk (``OUT/``): ``space.json`` (the resolved design space), ``parts/`` (one pair of
-Parquet files per finished design, written atomically: a killed run loses at most the
-designs in flight and the same command resumes), and after the last design the
-consolidated ``points.parquet`` and ``boundaries.parquet``, whose schema metadata carries
-the schema version and provenance.  Parquet was chosen over HDF5 for its columnar,
-self-describing schema that pandas, polars, DuckDB and Spark read without this package.
+Parquet files per finished design), and after the last design the consolidated
+``points.parquet`` and ``boundaries.parquet``, whose schema metadata carries the schema
+version and provenance.  Parquet was chosen over HDF5 for its columnar, self-describing
+schema that pandas, polars, DuckDB and Spark read without this package.
+
+Guarantees (and the tests that show them, in ``tests/test_dataset.py`` and
+``tests/test_dataset_faults.py``):
+
+* Loading: :meth:`DesignSpace.load` either returns a valid design space or raises
+  ``ValueError`` naming the file and the field (syntax errors, duplicate keys, wrong types
+  or values; an unknown key names the nearest known one).  ``grid`` is checked at load by
+  constructing :class:`physics.grid.GridSettings` (at most ``MAX_GRID_NODES`` per
+  direction) (``test_grid_is_validated_at_load``, ``test_malformed_files_name_the_file_and_the_field``,
+  ``tests/test_fuzz_design_space.py``).
+* Atomic parts: each part is written to a temporary name unique to the writer (pid and a
+  random part), flushed and renamed into place, so a killed run or a full disk never
+  publishes a partial file; the points part is written last and marks the design done;
+  temporary files of dead writers are removed (``test_killed_run_resumes_without_recomputing``,
+  ``test_disk_full_write_publishes_nothing_partial``, ``test_disk_full_while_merging_keeps_the_parts``,
+  ``test_temporary_names_are_unique_per_writer``).
+* Resume validates every part: readable Parquet, the expected schema, the design id in the
+  file name (and in its rows, metadata and branch ids) and the design's parameter values.
+  A bad part is moved aside to ``*.bad`` with a warning naming the file and why, and its
+  design is traced again; it is never merged (``test_corrupted_parts_are_recomputed`` with
+  the solver, ``test_bad_part_is_moved_aside_and_recomputed``, ``test_part_of_another_design_is_recomputed``).
+* Consolidation publishes ``points.parquet``/``boundaries.parquet`` only when every design
+  (sampled and extra) is present exactly once; otherwise :class:`DatasetError` names the
+  missing and duplicated design ids and nothing is written (``test_consolidate_refuses_missing_or_duplicated_designs``).
+  The merged tables record a digest of the parts they were built from; a merged table that
+  is unreadable, truncated or does not match the parts is rebuilt from them by the next run
+  (``test_truncated_merged_table_is_rebuilt``, ``test_stale_merged_table_is_rebuilt``);
+  an unchanged dataset keeps its files.
+* One writer per folder: :func:`generate` and :func:`consolidate` hold an ``flock`` on
+  ``parts/.lock``; a second writer gets :class:`DatasetLockedError` naming the folder and
+  the holder's pid.  The kernel drops the lock when its holder dies, so a stale lock never
+  blocks the next run (``test_second_writer_gets_a_clear_error``).
+* Workers exit with their parent: the local pool's workers die when the generating
+  process does, even by SIGKILL (``test_workers_exit_with_their_parent``); a worker that
+  dies mid-design loses only that design (``test_worker_dying_mid_design_loses_nothing_finished``).
+
+Failures.  A branch that stops converging at some TP is data: its points are kept and a
+record with ``converged`` False and the solver's message ends the branch.  A *failed
+design* is one whose trace raised (recorded as one failure record and kept in the data, so
+a resume does not repeat it; delete its ``parts/*-NNNNNN.parquet`` to retry it) or that
+could not be stored (its worker died, its part could not be written; a rerun retries it).
+:func:`generate` stores and consolidates everything it can, then raises
+:class:`GenerationError` (a ``ValueError``: the CLI exits with status 2 and prints it)
+listing the failed design ids and why, on every run over a dataset with failed designs;
+``allow_failures=True`` turns that into a warning.  A design space that cannot run at all
+(its slider does not load) raises ``ValueError`` before any design is traced
+(``test_every_design_failing_is_an_error``, ``test_branch_failures_are_data_not_errors``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import difflib
+import hashlib
 import json
 import math
 import os
+import reprlib
 import subprocess
 import time
 import traceback
+import warnings
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_target, atomic_write_text, run_parallel
+from ._io import FolderLockedError, atomic_target, atomic_write_text, folder_lock, remove_stale_temps, run_parallel
 
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
@@ -51,12 +101,94 @@ OUTPUT_COLUMNS = ("h_te_nm", "pitch_urad", "roll_urad", "fh_transducer_nm", "min
                   *(f"force_{k}_n" for k in FORCE_COLUMNS), "eig_real_0", "eig_real_1", "eig_real_2",
                   "eig_imag_0", "eig_imag_1", "eig_imag_2", "det_k", "min_sym_eigenvalue", "stable",
                   "converged", "newton_iterations")
+MAX_GRID_NODES = 10001  # per direction: a design space asking for more would not fit in memory
+
+
+class DatasetError(ValueError):
+    """A dataset folder is inconsistent or incomplete (missing, duplicated or bad parts, a
+    different design space), or cannot be written."""
+
+
+class DatasetLockedError(DatasetError, FolderLockedError):
+    """Another process is writing this dataset folder."""
+
+
+class GenerationError(DatasetError):
+    """Designs of a dataset failed.  ``failed`` maps each failed design id to why,
+    ``out`` is the folder and ``complete`` says whether the merged tables are up to date
+    (every design stored, failed ones as failure records)."""
+
+    def __init__(self, message: str, out: Path, failed: dict, designs: int, complete: bool):
+        super().__init__(message)
+        self.out, self.failed, self.designs, self.complete = out, failed, designs, complete
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict = 3, 60, 60, 6, 6
+
+
+def _short(v) -> str:
+    """A bounded repr of a user value (a malformed file may hold anything)."""
+    return _REPR.repr(v)
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _is_finite(x) -> bool:
+    try:
+        return _is_number(x) and math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        return False
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _unknown(what: str, keys, known) -> str:
+    ks = sorted(keys, key=str)
+    hints = [f"{_short(k)}: did you mean {c[0]!r}?" for k in ks
+             if (c := difflib.get_close_matches(str(k), list(known), n=1, cutoff=0.5))]
+    return (f"unknown {what} [{', '.join(_short(k) for k in ks)}]" + (f" ({'; '.join(hints)})" if hints else "")
+            + f"; known: {list(known)}")
+
+
+def _check_grid(grid) -> None:
+    """``grid`` must be a mapping of :class:`physics.grid.GridSettings` fields with valid
+    values (checked by constructing it)."""
+    from .grid import GridSettings
+
+    known = [f.name for f in dataclasses.fields(GridSettings)]
+    if not isinstance(grid, dict):
+        raise ValueError(f"grid must be a mapping of solver grid settings ({', '.join(known)}), got {_short(grid)}")
+    unknown = [k for k in grid if not (isinstance(k, str) and k in known)]
+    if unknown:
+        raise ValueError(f"grid: {_unknown('setting(s)', unknown, known)}")
+    for f in dataclasses.fields(GridSettings):
+        if f.name not in grid:
+            continue
+        v = grid[f.name]
+        if f.type in ("int", int):
+            if not _is_int(v):
+                raise ValueError(f"grid.{f.name} must be an integer, got {_short(v)}")
+            if v > MAX_GRID_NODES:
+                raise ValueError(f"grid.{f.name} must be at most {MAX_GRID_NODES}, got {v}")
+        elif not _is_finite(v):
+            raise ValueError(f"grid.{f.name} must be a finite number, got {_short(v)}")
+    try:
+        GridSettings(**grid)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"grid.{exc}") from None
 
 
 @dataclass(frozen=True)
 class DesignSpace:
     """A design space: ``parameters`` maps each design parameter to a (min, max) range or a
-    fixed float (missing ones take the slider's / Table 1's value)."""
+    fixed float (missing ones take the slider's / Table 1's value).  ``grid`` holds
+    :class:`physics.grid.GridSettings` fields.  Every field is validated on construction
+    (``ValueError`` naming the field)."""
 
     name: str
     parameters: dict
@@ -67,41 +199,71 @@ class DesignSpace:
     grid: dict = field(default_factory=lambda: {"nx": 81, "ny": 61})
 
     def __post_init__(self):
-        unknown = set(self.parameters) - set(PARAMETERS)
+        if not (isinstance(self.name, str) and self.name.strip()):
+            raise ValueError(f"name must be a non-empty string, got {_short(self.name)}")
+        params = self.parameters
+        if not isinstance(params, dict):
+            raise ValueError(f"parameters must be a mapping of design parameter to a value or a range [min, max], "
+                             f"got {_short(params)}")
+        unknown = [k for k in params if not (isinstance(k, str) and k in PARAMETERS)]
         if unknown:
-            raise ValueError(f"unknown design parameter(s) {sorted(unknown)}; known: {list(PARAMETERS)}")
-        tp = self.parameters.get("tp_nm")
+            raise ValueError(f"parameters: {_unknown('design parameter(s)', unknown, PARAMETERS)}")
+        tp = params.get("tp_nm")
         if not (isinstance(tp, (list, tuple)) and len(tp) == 2):
-            raise ValueError(f"tp_nm must be a range [min, max] (it is traced by continuation), got {tp!r}")
-        for k, v in self.parameters.items():
+            raise ValueError(f"parameters.tp_nm must be a range [min, max] (it is traced by continuation), "
+                             f"got {_short(tp)}")
+        for k, v in params.items():
             vals = v if isinstance(v, (list, tuple)) else [v]
-            if len(vals) not in (1, 2) or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
-                raise ValueError(f"{k} must be a number or a range [min, max] of numbers, got {v!r}")
+            if isinstance(v, (list, tuple)) and len(v) != 2:
+                raise ValueError(f"parameters.{k} must be a number or a range [min, max] of two numbers, "
+                                 f"got {_short(v)}")
+            if not all(_is_finite(x) for x in vals):
+                raise ValueError(f"parameters.{k} must be a finite number or a range [min, max] of finite numbers, "
+                                 f"got {_short(v)}")
             if len(vals) == 2 and not vals[0] < vals[1]:
-                raise ValueError(f"{k} range must have min < max, got {list(vals)}")
+                raise ValueError(f"parameters.{k} range must have min < max, got {list(vals)}")
             if k != "tp_nm" and min(vals) <= 0:
-                raise ValueError(f"{k} must be > 0, got {v!r}")
-        if self.sampler not in ("sobol", "lhs"):
-            raise ValueError(f"sampler must be 'sobol' or 'lhs', got {self.sampler!r}")
-        if not (isinstance(self.samples, int) and self.samples >= 1):
-            raise ValueError(f"samples must be a positive integer, got {self.samples!r}")
+                raise ValueError(f"parameters.{k} must be > 0, got {_short(v)}")
+        if not (isinstance(self.sampler, str) and self.sampler in ("sobol", "lhs")):
+            raise ValueError(f"sampler must be 'sobol' or 'lhs', got {_short(self.sampler)}")
+        if not (_is_int(self.samples) and self.samples >= 1):
+            raise ValueError(f"samples must be a positive integer, got {_short(self.samples)}")
+        if not (_is_int(self.seed) and self.seed >= 0):
+            raise ValueError(f"seed must be a non-negative integer, got {_short(self.seed)}")
+        if not (isinstance(self.slider, str) and self.slider.strip()):
+            raise ValueError(f"slider must be a built-in slider name or a slider file, got {_short(self.slider)}")
+        _check_grid(self.grid)
 
     @classmethod
     def load(cls, path) -> "DesignSpace":
+        """Read a design-space file (``.yaml``/``.yml``: YAML, else JSON).  Raises
+        ``ValueError`` naming the file and the field for anything malformed (syntax,
+        duplicate or unknown keys, wrong types or values); ``FileNotFoundError`` if the
+        file does not exist."""
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
-        if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
+        raw = path.read_bytes()
+        is_yaml = path.suffix.lower() in (".yaml", ".yml")
+        fmt = "YAML" if is_yaml else "JSON"
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text ({exc})") from None
+        try:
+            data = _load_yaml(text) if is_yaml else json.loads(text, object_pairs_hook=_unique_keys)
+        except RecursionError:
+            raise ValueError(f"{path}: not valid {fmt}: nested too deeply") from None
+        except Exception as exc:  # noqa: BLE001 - yaml.YAMLError, json's ValueError, an over-long integer
+            if is_yaml or isinstance(exc, ValueError):
+                msg = " ".join(str(exc).split())
+                raise ValueError(f"{path}: not valid {fmt}: {msg[:400]}") from None
+            raise
         if not isinstance(data, dict) or "parameters" not in data:
-            raise ValueError(f"{path}: a design space needs a 'parameters' mapping")
-        known = {f.name for f in dataclasses.fields(cls)}
-        extra = set(data) - known
+            raise ValueError(f"{path}: a design space needs a 'parameters' mapping at the top level, "
+                             f"got {_short(data)}")
+        known = [f.name for f in dataclasses.fields(cls)]
+        extra = [k for k in data if not (isinstance(k, str) and k in known)]
         if extra:
-            raise ValueError(f"{path}: unknown key(s) {sorted(extra)}; known: {sorted(known)}")
+            raise ValueError(f"{path}: {_unknown('key(s)', extra, sorted(known))}")
         try:
             return cls(**{"name": path.stem, **data})
         except (TypeError, ValueError) as exc:
@@ -135,17 +297,67 @@ class DesignSpace:
                 for i in range(len(x))]
 
 
+def _unique_keys(pairs) -> dict:
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate key {_short(k)}")
+        out[k] = v
+    return out
+
+
+_MAX_FLOW_DEPTH = 100
+
+
+def _load_yaml(text: str):
+    """``yaml.safe_load`` that refuses duplicate mapping keys, and deeply nested flow
+    collections before parsing (PyYAML takes seconds on a few thousand nested ``[``)."""
+    import re
+
+    import yaml
+
+    depth = 0
+    for m in re.finditer(r"[\[\]{}]", text):  # roughly: brackets in strings count too
+        depth = depth + 1 if m.group() in "[{" else max(depth - 1, 0)
+        if depth > _MAX_FLOW_DEPTH:
+            raise RecursionError
+
+    class Loader(yaml.SafeLoader):
+        def construct_mapping(self, node, deep=False):
+            if isinstance(node, yaml.MappingNode):
+                self.flatten_mapping(node)
+                seen = set()
+                for key_node, _ in node.value:
+                    key = self.construct_object(key_node, deep=deep)
+                    try:
+                        dup = key in seen
+                        seen.add(key)
+                    except TypeError:
+                        raise yaml.constructor.ConstructorError(None, None, f"unhashable key {_short(key)}",
+                                                                key_node.start_mark) from None
+                    if dup:
+                        raise yaml.constructor.ConstructorError(None, None, f"duplicate key {_short(key)}",
+                                                                key_node.start_mark)
+            return super().construct_mapping(node, deep=deep)
+
+    # YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-3, without a dot, as a string
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float",
+                                 re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+                                 list("-+0123456789"))
+    return yaml.load(text, Loader=Loader)  # noqa: S506 - a SafeLoader
+
+
 # ---------------------------------------------------------------------------------------
 # one design
 
 
-def _design_inputs(space: DesignSpace, design: dict):
+def _design_inputs(space: DesignSpace, design: dict, slider=None):
     """Slider, conditions, interface params, profile scale and TP range for a design."""
     from .equilibrium import NM
     from .interface import InterfaceParams
     from .slider import load_slider
 
-    slider = load_slider(space.slider)
+    slider = load_slider(space.slider) if slider is None else slider
     cond = slider.conditions
     if "load_gf" in design:
         cond = cond.with_load_gf(design["load_gf"])
@@ -164,9 +376,10 @@ def _design_inputs(space: DesignSpace, design: dict):
     return slider, cond, ip, steep, tuple(space.parameters["tp_nm"])
 
 
-def full_inputs(space: DesignSpace, design: dict) -> dict:
-    """Every design parameter's value for a design (fixed, sampled or default)."""
-    slider, cond, ip, steep, _ = _design_inputs(space, design)
+def full_inputs(space: DesignSpace, design: dict, slider=None) -> dict:
+    """Every design parameter's value for a design (fixed, sampled or default); ``slider``:
+    the space's slider, already loaded."""
+    slider, cond, ip, steep, _ = _design_inputs(space, design, slider)
     return {"lube_nm": ip.lube_thickness_m * 1e9, "steepness": steep, "sigma_nm": ip.sigma_m * 1e9,
             "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
 
@@ -187,7 +400,8 @@ def _point_row(eq) -> dict:
 
 def trace_design(space_dict: dict, design: dict) -> dict:
     """Trace one design (runs in a worker).  Returns {"points": [...], "boundaries": [...],
-    "seconds": s}; a failure becomes one record with ``converged`` False and its message."""
+    "seconds": s, "worker_peak_mb": m}; a trace that raises becomes one record with
+    ``converged`` False and its message, and the result's ``failed`` holds the message."""
     from .continuation import trace_branches
     from .grid import GridSettings
 
@@ -196,6 +410,7 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     inputs = full_inputs(space, design)
     base = {"design_id": int(design["design_id"]), **inputs}
     points, bounds = [], []
+    failed = ""
     try:
         slider, cond, ip, steep, tp = _design_inputs(space, design)
         tr = trace_branches(slider, tp, interface=ip, profile=steep, conditions=cond,
@@ -217,12 +432,18 @@ def trace_design(space_dict: dict, design: dict) -> dict:
             if not br.converged:
                 points.append(_failure_row(base, bid, kind, br.message))
     except Exception as exc:  # record the failure, don't lose the design
+        failed = f"{type(exc).__name__}: {exc}"
         points.append(_failure_row(base, int(design["design_id"]) * 8, "flying",
-                                   f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+                                   f"{failed}\n{traceback.format_exc(limit=3)}"))
+    if not points:  # every design has a record in the points table
+        points.append(_failure_row(base, int(design["design_id"]) * 8, "flying", "no equilibrium traced"))
     import resource
 
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # peak of this worker so far
-    return {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
+    rec = {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
+    if failed:
+        rec["failed"] = failed
+    return rec
 
 
 def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
@@ -319,54 +540,286 @@ def provenance(space: DesignSpace) -> dict:
             "grid": space.grid, "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 
 
+def _part(parts: Path, kind: str, design_id: int) -> Path:
+    return parts / f"{kind}-{design_id:06d}.parquet"
+
+
+class _BadPart(Exception):
+    def __init__(self, reason: str, ids=()):
+        super().__init__(reason)
+        self.ids = list(ids)  # the design ids found inside, when readable
+
+
+def _read_part(path: Path, kind: str, design_id: int, expected: dict):
+    """(table, sha256 of the file, failure message) of a part, after checking that it is
+    readable Parquet of the ``kind`` schema holding design ``design_id`` alone, with the
+    design's parameter values ``expected``; raises :class:`_BadPart` saying why not."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    data = path.read_bytes()
+    try:
+        table = pq.read_table(pa.BufferReader(data))
+    except Exception as exc:  # noqa: BLE001 - any reader failure: a truncated or foreign file
+        raise _BadPart(f"not readable Parquet ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
+    want = _schema(kind)
+    if not table.schema.equals(want, check_metadata=False):
+        got = {f.name: f.type for f in table.schema}
+        missing = [f.name for f in want if f.name not in got]
+        extra = [n for n in got if want.get_field_index(n) < 0]
+        wrong = [f.name for f in want if f.name in got and got[f.name] != f.type]
+        what = "; ".join(f"{k} {v}" for k, v in (("missing", missing), ("unexpected", extra),
+                                                  ("other types", wrong)) if v) or "column order"
+        raise _BadPart(f"not the {kind} schema {SCHEMA_VERSION} ({what})")
+    ids = [x for x in pc.unique(table.column("design_id")).to_pylist()]
+    if None in ids:
+        raise _BadPart("rows without a design id", [x for x in ids if x is not None])
+    if ids and ids != [design_id]:
+        raise _BadPart(f"holds design(s) {sorted(ids)}, not design {design_id}", ids)
+    meta = table.schema.metadata or {}
+    try:
+        meta_id = json.loads(meta[b"design_id"]) if b"design_id" in meta else design_id
+        failed = json.loads(meta.get(b"design_failed", b'""')) or ""
+    except ValueError:
+        raise _BadPart("unreadable metadata", ids) from None
+    if meta_id != design_id:
+        raise _BadPart(f"its metadata names design {meta_id!r}, not design {design_id}", ids)
+    if kind == "points" and table.num_rows == 0:
+        raise _BadPart("no rows (every design has at least one points record)", ids)
+    bid = table.column("branch_id").to_numpy(zero_copy_only=False)
+    if len(bid) and not np.all((bid >= 8 * design_id) & (bid < 8 * design_id + 8)):
+        raise _BadPart(f"branch ids {sorted(set(bid.tolist()))[:4]} are not design {design_id}'s", ids)
+    for k, v in expected.items():
+        col = table.column(k).to_numpy(zero_copy_only=False).astype(float)
+        ok = np.isclose(col, v, rtol=1e-12, atol=0.0)
+        if not ok.all():
+            raise _BadPart(f"its {k} is {float(col[~ok][0])!r}, design {design_id}'s is {float(v)!r}", ids)
+    return table, hashlib.sha256(data).hexdigest(), failed
+
+
+def _move_aside(path: Path, reason: str) -> None:
+    bad = path.with_name(path.name + ".bad")
+    k = 1
+    while bad.exists():
+        bad = path.with_name(f"{path.name}.{k}.bad")
+        k += 1
+    os.replace(path, bad)
+    warnings.warn(f"{path}: {reason}; moved to {bad.name}, the design is traced again", RuntimeWarning, stacklevel=4)
+
+
+def _scan_design(parts: Path, design: dict, expected: dict):
+    """The stored state of one design: None (not done), or its ``info`` (file digests and
+    row counts, failure message).  A bad pair is moved aside with a warning (None)."""
+    i = int(design["design_id"])
+    pts, bds = _part(parts, "points", i), _part(parts, "boundaries", i)
+    if not pts.exists():
+        return None
+    info = {}
+    for kind, path in (("points", pts), ("boundaries", bds)):
+        try:
+            if not path.exists():
+                raise _BadPart(f"its {kind} part {path.name} is missing")
+            table, sha, failed = _read_part(path, kind, i, expected)
+        except _BadPart as exc:
+            missing = not path.exists()
+            for p in (pts, bds):
+                if p.exists():
+                    _move_aside(p, str(exc) if p == path or missing else f"its {kind} part {path.name} is bad ({exc})")
+            return None
+        info[kind] = (sha, table.num_rows)
+        if kind == "points":
+            info["failed"] = failed
+    return info
+
+
+def _digest(designs: list[dict], info: dict) -> str:
+    h = hashlib.sha256()
+    for d in designs:
+        i = int(d["design_id"])
+        h.update(f"{i}:{info[i]['points'][0]}:{info[i]['boundaries'][0]}\n".encode())
+    return h.hexdigest()
+
+
+def _merged_problem(out: Path, designs: list[dict], info: dict, digest: str) -> str | None:
+    """Why the merged tables of ``out`` are not those of its current parts (None when
+    they are)."""
+    import pyarrow.parquet as pq
+
+    for kind in ("boundaries", "points"):
+        path = out / f"{kind}.parquet"
+        if not path.exists():
+            return f"{path.name} is missing"
+        try:
+            pf = pq.ParquetFile(path)
+            schema = pf.schema_arrow
+            if not schema.equals(_schema(kind), check_metadata=False):
+                return f"{path.name} has another schema"
+            meta = schema.metadata or {}
+            if json.loads(meta.get(b"schema_version", b"null")) != SCHEMA_VERSION:
+                return f"{path.name} has another schema version"
+            if json.loads(meta.get(b"parts_sha256", b"null")) != digest:
+                return f"{path.name} was not built from the current parts"
+            ids = pq.read_table(path, columns=["design_id"]).column(0).to_numpy(zero_copy_only=False)
+        except Exception as exc:  # noqa: BLE001 - unreadable, truncated
+            return f"{path.name} is unreadable ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+        uniq, counts = np.unique(ids, return_counts=True)
+        have = dict(zip(uniq.tolist(), counts.tolist()))
+        want = {int(d["design_id"]): info[int(d["design_id"])][kind][1] for d in designs}
+        if have != {k: n for k, n in want.items() if n}:
+            return f"{path.name} does not hold the parts' rows"
+    return None
+
+
+def _preflight(space: DesignSpace, designs: list[dict]):
+    """(slider, each design's parameter values): a design space whose slider does not load
+    or whose designs have no valid inputs cannot run at all."""
+    from .slider import load_slider
+
+    try:
+        slider = load_slider(space.slider)
+    except (ValueError, OSError) as exc:
+        raise ValueError(f"design space {space.name!r}: slider {space.slider!r} does not load: {exc}") from None
+    expected = {}
+    for d in designs:
+        try:
+            expected[int(d["design_id"])] = full_inputs(space, d, slider)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"design space {space.name!r}: design {d['design_id']} ({_short(d)}) has invalid "
+                             f"inputs: {exc}") from None
+    return slider, expected
+
+
+def _all_designs(space: DesignSpace, out: Path, extra: list[dict] | None = None) -> list[dict]:
+    designs = space.designs() + _extra_designs(space, out, extra)
+    ids = [int(d["design_id"]) for d in designs]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise DatasetError(f"{out}: design id(s) {dup} are used twice (is {out / 'extra_designs.json'} edited?)")
+    return designs
+
+
+def _lock(out: Path):
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    return folder_lock(parts, label=out, what="this dataset", error=DatasetLockedError)
+
+
+def _check_space_file(out: Path, space: DesignSpace) -> None:
+    spec = out / "space.json"
+    want = json.loads(json.dumps(space.to_dict()))
+    if spec.exists():
+        try:
+            old = json.loads(spec.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise DatasetError(f"{spec}: unreadable ({exc}); it records the dataset's design space") from None
+        if old != want:
+            raise DatasetError(f"{out} holds a dataset of a different design space; use another folder")
+    else:
+        atomic_write_text(spec, json.dumps(want, indent=1))
+
+
+def _fmt_failures(failed: dict, limit: int = 8) -> str:
+    items = [f"{i} ({' '.join(str(why).split())[:160]})" for i, why in sorted(failed.items())]
+    more = f", and {len(items) - limit} more" if len(items) > limit else ""
+    return ", ".join(items[:limit]) + more
+
+
 def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = None, executor: Executor | None = None,
              progress: bool = True, limit: int | None = None, on_design=None,
-             extra_designs: list[dict] | None = None) -> Path:
+             extra_designs: list[dict] | None = None, allow_failures: bool = False) -> Path:
     """Generate (or resume) the dataset of ``space`` into ``out_dir``; returns the folder.
 
     Designs run in parallel on a local process pool (``workers``, default all CPUs) or on
     any ``concurrent.futures.Executor`` (e.g. ``dask.distributed.Client().get_executor()``).
     Each finished design is written atomically to ``parts/``; rerunning the same command
-    skips those.  ``limit`` stops after that many new designs (for trials); ``on_design``
-    is called with each finished design's record (points, boundaries, seconds, worker
-    peak memory).
+    checks those (a bad one is moved aside and traced again) and skips them.  ``limit``
+    stops after that many new designs (for trials); ``on_design`` is called with each
+    finished design's record (points, boundaries, seconds, worker peak memory).
 
     ``extra_designs`` (dicts of design-parameter values, e.g. an active learner's
     proposals) are appended to the sampled ones: they get the next design ids, are kept in
     ``extra_designs.json`` (so a resumed or later run knows them), and are traced and
-    consolidated like the others.  A proposal equal to a design already there is skipped."""
+    consolidated like the others.  A proposal equal to a design already there is skipped.
+
+    Raises :class:`DatasetLockedError` if another process is writing ``out_dir``, and
+    :class:`GenerationError` after storing everything else if any design of the dataset
+    failed (see the module docstring; ``allow_failures=True`` warns instead)."""
     if not isinstance(space, DesignSpace):
         space = DesignSpace.load(space)
     out = Path(out_dir)
     parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
-    spec = out / "space.json"
-    if spec.exists():
-        old = json.loads(spec.read_text())
-        if old != json.loads(json.dumps(space.to_dict())):
-            raise ValueError(f"{out} holds a dataset of a different design space; use another folder")
-    else:
-        atomic_write_text(spec, json.dumps(space.to_dict(), indent=1))
-    designs = space.designs() + _extra_designs(space, out, extra_designs)
-    todo = [d for d in designs if not (parts / f"points-{d['design_id']:06d}.parquet").exists()]
-    if limit is not None:
-        todo = todo[:limit]
+    with _lock(out):
+        for folder in (parts, out):
+            remove_stale_temps(folder)  # left by a killed writer: no other writer runs now
+        _check_space_file(out, space)
+        designs = _all_designs(space, out, extra_designs)
+        _, expected = _preflight(space, designs)
+        info = {}
+        for d in designs:
+            rec = _scan_design(parts, d, expected[int(d["design_id"])])
+            if rec is not None:
+                info[int(d["design_id"])] = rec
+        known = {_part(parts, k, int(d["design_id"])).name for d in designs for k in ("points", "boundaries")}
+        strays = sorted(p.name for p in parts.glob("*.parquet") if p.name not in known)
+        if strays:
+            warnings.warn(f"{parts}: {strays[:5]}{'...' if len(strays) > 5 else ''} are no design of this dataset; "
+                          "ignored", RuntimeWarning, stacklevel=2)
+        todo = [d for d in designs if int(d["design_id"]) not in info]
+        if limit is not None:
+            todo = todo[:limit]
+        errors = {}
 
-    def store(job, rec):
-        i = job[1]["design_id"]
-        _write_table(rec["boundaries"], "boundaries", parts / f"boundaries-{i:06d}.parquet")
-        _write_table(rec["points"], "points", parts / f"points-{i:06d}.parquet")  # written last: done mark
-        if on_design is not None:
-            on_design(rec)
+        def store(job, rec):
+            i = int(job[1]["design_id"])
+            pts, bds = _part(parts, "points", i), _part(parts, "boundaries", i)
+            meta = {"schema_version": SCHEMA_VERSION, "design_id": i}
+            try:
+                _write_table(rec["boundaries"], "boundaries", bds, meta)
+                # written last: its presence marks the design done
+                _write_table(rec["points"], "points", pts, {**meta, "design_failed": rec.get("failed", "")})
+            except Exception as exc:  # noqa: BLE001 - a full disk, an I/O error: report, go on with the others
+                if not pts.exists():
+                    bds.unlink(missing_ok=True)
+                errors[i] = f"its part could not be written: {type(exc).__name__}: {exc}"
+                return
+            sha = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()  # noqa: E731
+            info[i] = {"points": (sha(pts), len(rec["points"])), "boundaries": (sha(bds), len(rec["boundaries"])),
+                       "failed": rec.get("failed", "")}
+            if on_design is not None:
+                on_design(rec)
 
-    run_parallel(trace_design, [(space.to_dict(), d) for d in todo], store, executor, workers or os.cpu_count(),
-                 progress, desc=f"dataset {space.name}", total=len(designs), done=len(designs) - len(todo))
-    files = [parts / f"points-{d['design_id']:06d}.parquet" for d in designs]
-    if all(f.exists() for f in files):
-        merged = out / "points.parquet"
-        newest = max((f.stat().st_mtime_ns for f in parts.glob("*.parquet")), default=0)
-        if not merged.exists() or merged.stat().st_mtime_ns < newest or _merged_designs(merged) != len(designs):
-            consolidate(out, space)  # only when something is new: an unchanged dataset keeps its files
+        def on_error(job, exc):
+            errors[int(job[1]["design_id"])] = f"{type(exc).__name__}: {exc}"
+
+        run_parallel(trace_design, [(space.to_dict(), d) for d in todo], store, executor, workers or os.cpu_count(),
+                     progress, desc=f"dataset {space.name}", total=len(designs), done=len(designs) - len(todo),
+                     on_error=on_error)
+        complete = all(int(d["design_id"]) in info for d in designs)
+        if complete:
+            problem = _merged_problem(out, designs, info, _digest(designs, info))
+            if problem is not None:  # an unchanged dataset keeps its files
+                # (new designs traced in this run are a reason to rebuild, not news)
+                if not todo and ((out / "points.parquet").exists() or (out / "boundaries.parquet").exists()):
+                    warnings.warn(f"{out}: {problem}; rebuilding the merged tables from the parts", RuntimeWarning,
+                                  stacklevel=2)
+                try:
+                    consolidate(out, space)
+                except OSError as exc:
+                    raise DatasetError(f"{out}: the merged tables could not be written ({type(exc).__name__}: "
+                                       f"{exc}); the parts are intact, rerun to consolidate") from exc
+        failed = {i: f"traced with an error, kept as a failure record: {r['failed']}"
+                  for i, r in info.items() if r["failed"]}
+        failed.update({i: f"not stored: {why}" for i, why in errors.items()})
+    if failed:
+        n_stored = sum(1 for why in failed.values() if not why.startswith("not stored"))
+        msg = (f"{out}: {len(failed)} of {len(designs)} designs failed: {_fmt_failures(failed)}."
+               + (" Rerun the same command to retry the designs not stored." if errors else "")
+               + (f" The {n_stored} traced with an error stay in the dataset as failure records (delete their "
+                  "parts/*-NNNNNN.parquet to retry them)." if n_stored else ""))
+        if not allow_failures:
+            raise GenerationError(msg, out, failed, len(designs), complete)
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
     return out
 
 
@@ -407,26 +860,70 @@ def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> lis
     return extra
 
 
-def _merged_designs(path: Path) -> int:
-    import pyarrow.parquet as pq
-
-    return len(set(pq.read_table(path, columns=["design_id"]).column(0).to_pylist()))
-
-
 def consolidate(out_dir, space: DesignSpace) -> None:
-    """Merge ``parts/`` into ``points.parquet`` and ``boundaries.parquet`` (atomic)."""
+    """Merge ``parts/`` into ``points.parquet`` and ``boundaries.parquet`` (each atomic).
+
+    Every design of the dataset (sampled and extra) must have one valid pair of parts;
+    otherwise :class:`DatasetError` names the missing, duplicated and bad ones and nothing
+    is written.  Holds the dataset's lock (re-entrant: :func:`generate` calls it)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     out = Path(out_dir)
-    meta = {k: json.dumps(v) for k, v in provenance(space).items()}
-    for kind in ("points", "boundaries"):
-        files = sorted((out / "parts").glob(f"{kind}-*.parquet"))
-        tables = [pq.read_table(f) for f in files]
-        table = pa.concat_tables(tables) if tables else _schema(kind).empty_table()
-        table = table.replace_schema_metadata(meta)
-        with atomic_target(out / f"{kind}.parquet") as tmp:
-            pq.write_table(table, tmp, compression="zstd")
+    parts = out / "parts"
+    if not parts.is_dir():
+        raise DatasetError(f"{out}: no parts/ to consolidate")
+    with _lock(out):
+        designs = _all_designs(space, out)
+        _, expected = _preflight(space, designs)
+        tables = {"points": [], "boundaries": []}
+        info, bad, holders = {}, [], {}
+        for d in designs:
+            i = int(d["design_id"])
+            rec = {}
+            for kind in ("points", "boundaries"):
+                path = _part(parts, kind, i)
+                if not path.exists():
+                    bad.append(f"{path.name} is missing")
+                    continue
+                try:
+                    table, sha, failed = _read_part(path, kind, i, expected[i])
+                except _BadPart as exc:
+                    bad.append(f"{path.name}: {exc}")
+                    if kind == "points":
+                        for j in exc.ids:
+                            holders.setdefault(j, []).append(path.name)
+                    continue
+                if kind == "points":
+                    holders.setdefault(i, []).append(path.name)
+                tables[kind].append(table.replace_schema_metadata(None))
+                rec[kind] = (sha, table.num_rows)
+            if len(rec) == 2:
+                info[i] = rec
+        ids = [int(d["design_id"]) for d in designs]
+        missing = [i for i in ids if i not in holders]
+        duplicated = {i: names for i, names in sorted(holders.items()) if len(names) > 1}
+        if bad or missing or duplicated:
+            what = []
+            if missing:
+                what.append(f"missing design(s) {missing}")
+            if duplicated:
+                what.append("duplicated design(s) " + ", ".join(f"{i} (in {', '.join(n)})"
+                                                               for i, n in duplicated.items()))
+            if bad:
+                what.append(f"bad or missing parts: {'; '.join(bad[:10])}{'; ...' if len(bad) > 10 else ''}")
+            raise DatasetError(f"{out}: cannot consolidate: {'; '.join(what)}. Nothing was written; rerun "
+                               "generate to trace the missing and bad designs")
+        merged = {k: pa.concat_tables(v) if v else _schema(k).empty_table() for k, v in tables.items()}
+        got = merged["points"].column("design_id").to_numpy(zero_copy_only=False)
+        if sorted(set(got.tolist())) != sorted(ids):  # every part holds its own design alone: a safeguard
+            raise DatasetError(f"{out}: cannot consolidate: the parts hold designs {sorted(set(got.tolist()))}, "
+                               f"the dataset has {sorted(ids)}")
+        meta = {**provenance(space), "parts_sha256": _digest(designs, info)}
+        meta = {k: json.dumps(v) for k, v in meta.items()}
+        for kind in ("boundaries", "points"):  # points last: read_metadata looks for it
+            with atomic_target(out / f"{kind}.parquet") as tmp:
+                pq.write_table(merged[kind].replace_schema_metadata(meta), tmp, compression="zstd")
 
 
 def read_metadata(path) -> dict:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from types import SimpleNamespace
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -106,6 +107,106 @@ def test_failures_are_recorded_not_dropped(monkeypatch):
     rec = ds.trace_design(DesignSpace(**TINY).to_dict(), {"design_id": 7, "lube_nm": 1.0})
     (row,) = rec["points"]
     assert not row["converged"] and "solver exploded" in row["message"] and row["design_id"] == 7
+    assert rec["failed"] == "RuntimeError: solver exploded"  # the design failed as a whole
+
+
+def _stuck_at_start(*a, **k):
+    """A trace whose flying branch finds no equilibrium at its first TP (solver data)."""
+    br = SimpleNamespace(points=[], boundaries=[], converged=False, message="no equilibrium at the start TP = 0.0 nm")
+    return SimpleNamespace(branches=lambda: [("flying", br)])
+
+
+def test_grid_is_validated_at_load(tmp_path):
+    cases = {
+        "grid: {n_x: 41, ny: 31}": r"grid: unknown setting\(s\) \['n_x'\] \('n_x': did you mean 'nx'\?\)",
+        "grid: {nx: 3, ny: 31}": r"grid.nx must be an integer >= 5, got 3",
+        "grid: {nx: 41.5}": r"grid.nx must be an integer, got 41.5",
+        "grid: {nx: true}": r"grid.nx must be an integer, got True",
+        "grid: {step_width: 0}": r"grid.step_width must be > 0",
+        "grid: {trailing_width: .nan}": r"grid.trailing_width must be a finite number",
+        "grid: [41, 31]": r"grid must be a mapping of solver grid settings",
+        "grid: {nx: 100000000}": r"grid.nx must be at most 10001",
+    }
+    for line, msg in cases.items():
+        f = tmp_path / "space.yaml"
+        f.write_text(f"parameters: {{tp_nm: [0, 10]}}\n{line}\n")
+        with pytest.raises(ValueError, match=rf"space.yaml: {msg}"):
+            DesignSpace.load(f)
+    f.write_text("parameters: {tp_nm: [0, 10]}\ngrid: {nx: 41, ny: 31, step_refinement: 5}\n")
+    assert DesignSpace.load(f).grid == {"nx": 41, "ny": 31, "step_refinement": 5}
+
+
+def test_malformed_files_name_the_file_and_the_field(tmp_path):
+    cases = {
+        "x.yaml": ("parameters: {tp_nm: [0, 10], lube: 1.0}", r"x.yaml: parameters: unknown design parameter\(s\) "
+                                                             r"\['lube'\] \('lube': did you mean 'lube_nm'\?\)"),
+        "d.yaml": ("parameters: {tp_nm: [0, 10]}\nsamples: 4\nsamples: 8", r"d.yaml: not valid YAML: duplicate key "
+                                                                       r"'samples'"),
+        "d.json": ('{"parameters": {"tp_nm": [0, 10]}, "seed": 1, "seed": 2}', r"d.json: not valid JSON: duplicate "
+                                                                            r"key 'seed'"),
+        "s.json": ('{"parameters": {"tp_nm": [0, 10]', r"s.json: not valid JSON"),
+        "r.yaml": ("parameters: {tp_nm: [0, 10], lube_nm: [1.0]}", r"r.yaml: parameters.lube_nm must be a number or "
+                                                                  r"a range \[min, max\] of two numbers"),
+        "b.yaml": ("parameters: {tp_nm: [0, 10], load_gf: true}", r"b.yaml: parameters.load_gf must be a finite"),
+        "n.json": ('{"parameters": {"tp_nm": [0, NaN]}}', r"n.json: parameters.tp_nm must be a finite"),
+        "i.json": ('{"parameters": {"tp_nm": [0, 1%s]}}' % ("0" * 400), r"i.json: parameters.tp_nm must be a finite"),
+        "k.yaml": ("parameters: {tp_nm: [0, 10]}\n7: 1", r"k.yaml: unknown key\(s\) \[7\]"),
+        "t.yaml": ("- parameters", r"t.yaml: a design space needs a 'parameters' mapping"),
+        "e.yaml": ("", r"e.yaml: a design space needs a 'parameters' mapping"),
+        "seed.yaml": ("parameters: {tp_nm: [0, 10]}\nseed: -1", r"seed.yaml: seed must be a non-negative integer"),
+        "nm.yaml": ("parameters: {tp_nm: [0, 10]}\nname: 12", r"nm.yaml: name must be a non-empty string"),
+    }
+    for name, (text, msg) in cases.items():
+        f = tmp_path / name
+        f.write_text(text)
+        with pytest.raises(ValueError, match=msg):
+            DesignSpace.load(f)
+    (tmp_path / "u.json").write_bytes(b'{"parameters": "\xff"}')
+    with pytest.raises(ValueError, match=r"u.json: not UTF-8 text"):
+        DesignSpace.load(tmp_path / "u.json")
+
+
+def test_every_design_failing_is_an_error(tmp_path, monkeypatch, capsys):
+    """Every trace raises: the designs are stored as failure records, and generate (and the
+    CLI: exit status 2) says which designs failed, on this run and on every later one."""
+    def boom(*a, **k):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr("physics.continuation.trace_branches", boom)
+    space = DesignSpace(**TINY)
+    with pytest.raises(ds.GenerationError, match=r"2 of 2 designs failed: 0 \(traced with an error, kept as a "
+                                                 r"failure record: RuntimeError: solver exploded\), 1 ") as err:
+        generate(space, tmp_path, workers=1, progress=False)
+    assert sorted(err.value.failed) == [0, 1] and err.value.complete
+    pts, _, _ = read_dataset(tmp_path)  # the failure records are in the data
+    assert sorted(pts["design_id"]) == [0, 1] and not pts["converged"].any()
+    with pytest.raises(ds.GenerationError, match="2 of 2 designs failed"):
+        generate(space, tmp_path, workers=1, progress=False)  # not silent on a rerun either
+    with pytest.warns(RuntimeWarning, match="2 of 2 designs failed"):
+        assert generate(space, tmp_path, workers=1, progress=False, allow_failures=True) == tmp_path
+    from physics.__main__ import main
+
+    spec = tmp_path / "cli.json"
+    spec.write_text(json.dumps(TINY))
+    assert main(["dataset", str(spec), "--out", str(tmp_path / "cli"), "--workers", "1"]) == 2
+    assert "2 of 2 designs failed: 0 (traced with an error" in capsys.readouterr().err
+    # a design space that cannot run at all fails before tracing anything
+    bad = DesignSpace(**{**TINY, "slider": "no-such-slider"})
+    with pytest.raises(ValueError, match="slider 'no-such-slider' does not load"):
+        generate(bad, tmp_path / "bad", workers=1, progress=False)
+    assert not list((tmp_path / "bad" / "parts").glob("*.parquet"))
+
+
+def test_branch_failures_are_data_not_errors(tmp_path, monkeypatch):
+    """A branch that stops converging is a record of the data, not a failed design."""
+    monkeypatch.setattr("physics.continuation.trace_branches", _stuck_at_start)
+    rec = ds.trace_design(DesignSpace(**TINY).to_dict(), {"design_id": 3, "lube_nm": 1.0})
+    (row,) = rec["points"]
+    assert "failed" not in rec and not row["converged"] and row["message"].startswith("no equilibrium")
+    with ThreadPoolExecutor(2) as ex:
+        generate(DesignSpace(**TINY), tmp_path, executor=ex, progress=False)  # no error
+    pts, _, _ = read_dataset(tmp_path)
+    assert sorted(pts["design_id"]) == [0, 1] and not pts["converged"].any()
 
 
 def test_killed_run_resumes_without_recomputing(tmp_path):
