@@ -13,7 +13,15 @@ described in the project's ``cml-format.md``:
 * Files are decoded as Latin-1 (CML writes a ``µ`` byte, 0xB5, in run.dat labels);
   LF and CRLF line ends are accepted.
 * A malformed file raises :class:`physics.slider.SliderFormatError` naming the file, the
-  line and the field.
+  line and the field; so does a value outside the physical ranges of
+  :data:`physics.slider.PHYSICAL_RANGES` (checked in the file's units: m, kg-force, µN m,
+  rpm; the message suggests the unit that was probably meant), a rail that lies entirely
+  outside the slider outline [0, xl] x [0, yl] or has a vertex more than 10 slider sizes
+  away, and a geometry :func:`cml_recess` cannot build.  A rail that reaches past the
+  outline by more than 1 % of the slider's length (in x) or width (in y) gives a
+  :class:`physics.slider.SliderGeometryWarning` (CML rails often overshoot an edge a
+  little; the overhang is clipped, as CML evaluates the depth on the slider only).
+  Features the project does not support raise ``NotImplementedError`` (see :func:`read_cml`).
 
 Units are SI throughout (m, rad, N; CML's own units -- kg-force loads, µN m torques,
 degrees of skew -- appear only in the ``CMLRun`` fields named for them).
@@ -35,7 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .slider import GF, Conditions, Slider, SliderFormatError
+from .slider import (
+    GF,
+    Conditions,
+    Slider,
+    SliderFormatError,
+    SliderGeometryWarning,
+    outline_problem,
+    range_problem,
+)
 
 __all__ = [
     "CMLPolygon", "CMLRail", "CMLRun", "CMLWall", "CMLWarning", "cml_recess", "read_cml", "read_rail",
@@ -63,6 +79,9 @@ _COLINEAR_TOL = 1e-8  # |cross product| below which a rail vertex is removed (ti
 _QUAD_FLAT_TOL = 1e-10  # a wall-band quad edge this flat counts as horizontal (times L)
 _WALL_OUTSIDE_TOL = 1e-12  # a wall distance above this is "outside the polygon" (times L)
 _PARALLEL_TOL = 1e-30  # determinant of two adjacent edges treated as parallel (times L^2)
+# ranges of the standard-air inputs (CML's barometric formula needs p > 0: below 44 km)
+_ALTITUDE_RANGE_M = (-1e4, 4e4)
+_TEMPERATURE_RANGE_C = (-273.15, 1000.0)
 
 
 class CMLWarning(UserWarning):
@@ -403,7 +422,7 @@ class CMLRun:
         except NotImplementedError:
             raise
         except ValueError as exc:
-            raise ValueError(f"{where}: radius {radius} m, rpm {rpm}: {exc}") from None
+            raise SliderFormatError(f"{where}: radius {radius} m, rpm {rpm}: {exc}") from None
 
 
 # ---------------------------------------------------------------------------------------
@@ -478,32 +497,60 @@ class _Records:
         return _words(self._next(f"the {what} header line")[1], width)
 
     def read(self, what: str, names: Sequence[str], kinds: str) -> list:
-        """A list-directed read of ``len(names)`` items (``kinds``: 'i' integer, 'r' real)."""
+        """A list-directed read of ``len(names)`` items (``kinds``: 'i' integer, 'r' real).
+        The line number of each value is left in ``last_lines``."""
+        self.last_lines = []
         if not names:
             self._next(f"the {what} line (no values)")
             return []
         out = []
-        while len(out) < len(names):
-            line_no, text = self._next(f"{what}: {len(names)} values ({' '.join(names)}), got {len(out)}")
-            for token in self._tokens(line_no, text, what):
-                if len(out) == len(names):
+        n = len(names)
+        while len(out) < n:
+            line_no, text = self._next(f"{what}: {n} values ({_names_text(names)}), got {len(out)}")
+            for token, count in self._tokens(line_no, text, what):
+                if len(out) == n:
                     break
-                k = len(out)
-                if kinds[k] == "i":
-                    value = int(token) if _INTEGER.fullmatch(token) else None
-                    expected = "an integer"
-                else:
-                    value = _real(token)
-                    expected = "a finite number"
-                if value is None:
-                    self.fail(line_no, f"{what}: {names[k]!r} expected {expected}, got {token!r}")
-                out.append(value)
+                for _ in range(min(count, n - len(out))):  # an r*value repeat gives r values
+                    k = len(out)
+                    if kinds[k] == "i":
+                        is_int = _INTEGER.fullmatch(token) is not None
+                        value = int(token) if is_int and len(token.lstrip("+-")) <= 18 else None
+                        expected = "an integer of at most 18 digits" if is_int else "an integer"
+                    else:
+                        value = _real(token)
+                        expected = "a finite number"
+                    if value is None:
+                        self.fail(line_no, f"{what}: {names[k]!r} expected {expected}, got {token!r}")
+                    out.append(value)
+                    self.last_lines.append(line_no)
         return out
 
     def read_list(self, what: str, name: str, n: int, kind: str) -> list:
-        return self.read(what, [f"{name}[{i + 1}]" for i in range(max(n, 0))], kind * max(n, 0))
+        n = max(n, 0)
+        if n > 64:  # a corrupt count must not build a huge list: check what the file still holds
+            left = self._values_left()
+            if n > left:
+                self.fail(self.next_line_no, f"{what}: expected {n} values ({name}[1..{n}]), but the rest of the "
+                                             f"file holds only {left}")
+        return self.read(what, _IndexedNames(name, n), kind * n)
 
-    def _tokens(self, line_no: int, text: str, what: str) -> list[str]:
+    def _values_left(self) -> int:
+        total = 0
+        for text in self.lines[self.i:]:
+            stripped = text.strip(" \t")
+            for part in _SEPARATOR.split(stripped) if stripped else ():
+                m = _REPEAT.fullmatch(part)
+                total += (int(m.group(1)) if len(m.group(1)) <= 9 else 10**9) if m else 1
+        return total
+
+    def check(self, line_no: int, name: str, value, quantity: str, unit: str | None = None) -> None:
+        """Fail unless ``value`` is within the physical range of ``quantity``."""
+        problem = range_problem(name, value, quantity, unit)
+        if problem:
+            self.fail(line_no, problem)
+
+    def _tokens(self, line_no: int, text: str, what: str) -> list[tuple[str, int]]:
+        """(token, repeat count) pairs of a record."""
         stripped = text.strip(" \t")
         if not stripped:
             return []
@@ -518,8 +565,32 @@ class _Records:
                                    f"supported, got {text.strip()!r}")
             if "/" in part:
                 self.fail(line_no, f"{what}: a '/' ends a Fortran read early; not supported, got {part!r}")
-            out.extend([m.group(2)] * int(m.group(1)) if m else [part])
+            if m:  # a count beyond any record's length only has to be "enough"
+                out.append((m.group(2), int(m.group(1)) if len(m.group(1)) <= 9 else 10**9))
+            else:
+                out.append((part, 1))
         return out
+
+
+class _IndexedNames(Sequence):
+    """``name[1]``, ..., ``name[n]``, made on demand."""
+
+    def __init__(self, name: str, n: int):
+        self.name, self.n = name, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(self.n))]
+        if not -self.n <= k < self.n:
+            raise IndexError(k)
+        return f"{self.name}[{k % self.n + 1}]"
+
+
+def _names_text(names: Sequence[str]) -> str:
+    return " ".join(names) if len(names) <= 12 else f"{names[0]} ... {names[-1]}"
 
 
 # ---------------------------------------------------------------------------------------
@@ -557,6 +628,11 @@ def read_rail(path) -> CMLRail:
     size_line = rec.i
     if length <= 0 or width <= 0 or thick < 0:
         rec.fail(size_line, f"slider size: expected xl > 0, yl > 0, zl >= 0, got {length}, {width}, {thick}")
+    lines = rec.last_lines
+    rec.check(lines[0], "slider size: xl (m)", length, "slider_size")
+    rec.check(lines[1], "slider size: yl (m)", width, "slider_size")
+    if thick != 0:
+        rec.check(lines[2], "slider size: zl (m)", thick, "slider_thickness")
     counts_line = rec.next_line_no
     n_rails, n_walls = rec.read("rail and wall counts", ["numRails", "numWalls"], "ii")
     if n_rails < 0 or n_walls < 0:
@@ -575,6 +651,12 @@ def read_rail(path) -> CMLRail:
                 rec.fail(vline, f"rail {k + 1} vertex {j + 1}: wall index iw must be >= 0, got {iw}")
             verts.append((x, y))
             walls_idx.append(iw)
+        problem = outline_problem(verts, length, width)
+        if problem is not None:
+            if problem[0] == "error":
+                rec.fail(head_line, f"rail {k + 1}: {problem[1]}")
+            warnings.warn(f"{rec.path}: line {head_line}: rail {k + 1} {problem[1]}", SliderGeometryWarning,
+                          stacklevel=2)
         if istep == 0:
             depths = rec.read(f"rail {k + 1} ramp depths (d1 d2 d3)", ["d1", "d2", "d3"], "rrr")
             (x1, y1), (x2, y2), (x3, y3) = verts[:3]
@@ -582,6 +664,8 @@ def read_rail(path) -> CMLRail:
                 rec.fail(head_line, f"rail {k + 1} is a ramp (istep 0) but its vertices 1-3 are colinear")
         else:
             depths = rec.read(f"rail {k + 1} depth", ["depth"], "r")
+        for j, d in enumerate(depths):
+            rec.check(rec.last_lines[j], f"rail {k + 1} depth (m)", d, "depth")
         rails.append(CMLPolygon(tuple(verts), tuple(walls_idx), istep, tuple(depths)))
     wall_counts = []
     if n_walls > 0:
@@ -592,10 +676,21 @@ def read_rail(path) -> CMLRail:
     walls = []
     for k, n in enumerate(wall_counts):
         s = rec.read_list(f"wall {k + 1} distances", "s", n, "r")
+        for j, v in enumerate(s):
+            rec.check(rec.last_lines[j], f"wall {k + 1} distance s[{j + 1}] (m)", v, "wall_distance")
         r = rec.read_list(f"wall {k + 1} depths", "r", n, "r")
+        for j, v in enumerate(r):
+            rec.check(rec.last_lines[j], f"wall {k + 1} depth r[{j + 1}] (m)", v, "depth")
         walls.append(CMLWall(tuple(s), tuple(r)))
     xt, ht, rebase = rec.read("taper and base recess (xt ht rebase)", ["xt", "ht", "rebase"], "rrr")
+    rec.check(rec.last_lines[0], "taper length xt (m)", xt, "wall_distance")
+    if abs(ht) >= math.pi / 2:
+        rec.fail(rec.last_lines[1], f"taper angle ht must be within (-pi/2, pi/2) rad, got {ht:g}")
+    rec.check(rec.last_lines[2], "base recess rebase (m)", rebase, "depth")
+    rec.check(rec.last_lines[2], "taper depth xt * ht (m)", xt * ht, "depth")
     crown, camber, twist = rec.read("crown camber twist", ["crown", "camber", "twist"], "rrr")
+    for j, (label, v) in enumerate((("crown", crown), ("camber", camber), ("twist", twist))):
+        rec.check(rec.last_lines[j], f"{label} (m)", v, "depth")
 
     messages = []
     poi_line = rec.next_line_no
@@ -670,33 +765,51 @@ def read_run(path) -> CMLRun:
             rec.fail(runs_line, f"runs: {label} must be within {lo}..100, got {n}")
     rec.skip("the radii header")
     v["radii_m"] = tuple(rec.read_list("radii", "radius", irad, "r"))
+    for j, r in enumerate(v["radii_m"]):
+        rec.check(rec.last_lines[j], f"radius[{j + 1}] (m)", r, "disk_radius")
     rec.skip("the skews header")
     v["skews_deg"] = tuple(rec.read_list("skews", "skew", irad, "r"))
+    for j, skew in enumerate(v["skews_deg"]):
+        if abs(skew) >= 90:
+            rec.fail(rec.last_lines[j], f"skew[{j + 1}] must be within (-90, 90) degrees, got {skew:g}")
     rec.skip("the rpm header")
     v["rpms"] = tuple(rec.read_list("rpms", "rpm", irpm, "r"))
+    for j, rpm in enumerate(v["rpms"]):
+        rec.check(rec.last_lines[j], f"rpm[{j + 1}]", rpm, "disk_rpm", "rpm")
     rec.skip("the altitudes header")
     if ialt >= 1:
         v["altitudes_m"] = tuple(rec.read_list("altitudes", "altitude", ialt, "r"))
+        for j, alt in enumerate(v["altitudes_m"]):
+            if not _ALTITUDE_RANGE_M[0] <= alt <= _ALTITUDE_RANGE_M[1]:
+                rec.fail(rec.last_lines[j], f"altitude[{j + 1}] = {alt:g} m is outside the range "
+                                            f"[{_ALTITUDE_RANGE_M[0]:g}, {_ALTITUDE_RANGE_M[1]:g}] m of CML's "
+                                            "standard atmosphere")
     else:
         rec.skip("the (ignored) altitudes line")
     rec.skip("the Air Parameters banner")
     rec.skip("the Air Parameters header")
     v["p0_pa"], v["mean_free_path_m"], v["viscosity_pa_s"] = rec.read(
         "air parameters", ["p0", "mfp", "vis"], "rrr")
+    air_lines = rec.last_lines
 
     rec.skip("the Load Parameters banner")
     if rec.words("Load") >= 4:
         (v["load_kg"], v["pivot_offset_x_m"], v["pivot_offset_y_m"], v["suspension_pitch_rad"],
          v["suspension_roll_rad"], v["use_stiffness"]) = rec.read(
             "load", ["f0", "xf0", "yf0", "psa", "rsa", "usestiff"], "rrrrri")
+        load_line = rec.last_lines[0]
         rec.skip("the torque header")
         (v["pitch_torque_unm"], v["roll_torque_unm"], v["emax"], v["pitch_stiffness_nm_rad"],
          v["roll_stiffness_nm_rad"]) = rec.read("static torques", ["xfs", "yfs", "emax", "skp", "skr"], "rrrrr")
     else:
         v["load_kg"], v["pivot_offset_x_m"], v["pivot_offset_y_m"] = rec.read("load", ["f0", "xf0", "yf0"], "rrr")
+        load_line = rec.last_lines[0]
         rec.skip("the torque header")
         v["pitch_torque_unm"], v["roll_torque_unm"], v["emax"] = rec.read(
             "static torques", ["xfs", "yfs", "emax"], "rrr")
+    rec.check(load_line, "load f0 (kg-force)", v["load_kg"], "load", "kgf")
+    rec.check(rec.last_lines[0], "pitch static torque xfs (µN m)", v["pitch_torque_unm"], "static_torque", "µN m")
+    rec.check(rec.last_lines[1], "roll static torque yfs (µN m)", v["roll_torque_unm"], "static_torque", "µN m")
 
     rec.skip("the Grid Control banner")
     rec.skip("the grid size header")
@@ -806,7 +919,16 @@ def read_run(path) -> CMLRun:
                     rec.fail(line_no, f"additional parameter {name!r}: expected a number, got {text!r}")
                 pairs.append((name, value))
                 _process_additional(v, name, value, messages)
+                lo, hi = _TEMPERATURE_RANGE_C
+                if "temperature_c" in v and not lo < v["temperature_c"] <= hi:
+                    rec.fail(line_no, f"additional parameter {name!r} = {value:g}: the temperature must be "
+                                      f"within ({lo:g}, {hi:g}] degrees C")
     v["additional"] = tuple(pairs)
+    if not v.get("standard_air", True):  # the file's own air is used: it must be physical
+        for j, (label, key, quantity) in enumerate((("p0 (Pa)", "p0_pa", "ambient_pressure"),
+                                                    ("mfp (m)", "mean_free_path_m", "mean_free_path"),
+                                                    ("vis (Pa s)", "viscosity_pa_s", "viscosity"))):
+            rec.check(air_lines[j], f"air parameters: {label}", v[key], quantity)
     if not v.get("standard_air", True) and len(v.get("altitudes_m", ())) > 0:
         alts = v["altitudes_m"]
         if len(alts) > 1 or abs(alts[0]) > 0.01:
@@ -916,11 +1038,11 @@ def _wall_edges(k: int, pts: np.ndarray, ids: list[int], walls: Sequence[CMLWall
         return []
     for i in ids:
         if i and not walls[i - 1].distances_m:
-            raise ValueError(f"{where}: rail {k} uses wall {i}, which has no points")
+            raise SliderFormatError(f"{where}: rail {k} uses wall {i}, which has no points")
     iy_max = int(np.argmax(pts[:, 1]))
     im = int(np.argmin(pts[:, 1])) if iy_max == 0 else iy_max
     if im == 0:
-        raise ValueError(f"{where}: rail {k} has all vertices at one y; CML cannot orient its walls")
+        raise SliderFormatError(f"{where}: rail {k} has all vertices at one y; CML cannot orient its walls")
     p0, p1, p2 = pts[im - 1], pts[im], pts[(im + 1) % n]
     clock = -1.0 if (p1[0] - p0[0]) * (p2[1] - p1[1]) > (p2[0] - p1[0]) * (p1[1] - p0[1]) else 1.0
 
@@ -939,8 +1061,8 @@ def _wall_edges(k: int, pts: np.ndarray, ids: list[int], walls: Sequence[CMLWall
         det = a1 * b2 - a2 * b1
         if det == 0 or abs(det) < _PARALLEL_TOL * length * length:
             if ids[i - 1] or ids[i]:
-                raise ValueError(f"{where}: rail {k}: the edges at vertex {i + 1} are parallel; CML cannot "
-                                 "place a wall there (colinear vertex)")
+                raise SliderFormatError(f"{where}: rail {k}: the edges at vertex {i + 1} are parallel; CML "
+                                        "cannot place a wall there (colinear vertex)")
             inner[i] = outer[i] = pts[i]
             continue
         for out, d1, d2 in ((inner, di1, di2), (outer, do1, do2)):
@@ -984,11 +1106,11 @@ class _CMLSurface:
             if removed:
                 self.removed[k] = removed
             if len(pts) < 3:
-                raise ValueError(f"{where}: rail {k} has fewer than 3 vertices after CML removes colinear ones")
+                raise SliderFormatError(f"{where}: rail {k} has fewer than 3 vertices after CML removes colinear ones")
             if poly.is_ramp:
                 a = np.column_stack([pts[:3], np.ones(3)])
                 if abs(np.linalg.det(a / np.array([L, L, 1.0]))) < 1e-14:
-                    raise ValueError(f"{where}: ramp rail {k}: vertices 1-3 are (nearly) colinear")
+                    raise SliderFormatError(f"{where}: ramp rail {k}: vertices 1-3 are (nearly) colinear")
                 value = tuple(np.linalg.solve(a, np.array(poly.depths_m, float)))
             else:
                 value = poly.depth_m
@@ -1126,8 +1248,8 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
         conditions = run.conditions()
         pivot = (L / 2 + run.pivot_offset_x_m, W / 2 + run.pivot_offset_y_m)
         if not (0 <= pivot[0] <= L and 0 <= pivot[1] <= W):
-            raise ValueError(f"{run.path}: the pivot {pivot} m (centre + offsets) lies outside the slider; "
-                             "physics.Slider cannot represent it")
+            raise SliderFormatError(f"{run.path}: the pivot {pivot} m (centre + offsets) lies outside the "
+                                    "slider; physics.Slider cannot represent it")
         dropped = run.dropped_features()
         if dropped:
             warnings.warn(f"{run.path}: not carried by physics.Conditions: {'; '.join(dropped)}",
@@ -1152,7 +1274,7 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
             edges_x_m=tuple(edges_x), edges_y_m=tuple(edges_y),
             description=f"CML Air {sources}: {rail.title}; " + "; ".join(notes))
     except ValueError as exc:
-        raise ValueError(f"{sources}: physics.Slider cannot represent this slider: {exc}") from None
+        raise SliderFormatError(f"{sources}: physics.Slider cannot represent this slider: {exc}") from None
     return slider, rail, run
 
 

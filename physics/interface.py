@@ -61,7 +61,17 @@ f₃ is a double integral, so each parameter set is tabulated once
   bottom the non-contact and lubricant parts are extrapolated linearly in log(pressure)
   (they decay), the solid and contact parts linearly in pressure (they keep growing); both
   are C¹ at the edge.  d is clipped at −1 mm, so the result is finite for any d, ±∞
-  included; a NaN spacing gives NaN.
+  included (±∞ are the limits: no interfacial force far away, the clipped value deep in
+  contact); a NaN spacing is an error (``ValueError`` naming its index), never a NaN result.
+
+Parameter ranges
+----------------
+:class:`InterfaceParams` rejects non-finite values and values outside the physical ranges
+of :data:`physics.slider.PHYSICAL_RANGES` (rows ``asperity_radius``, ``asperity_density``,
+``roughness``, ``lj_length``, ``modulus``, ``friction``, ``adhesion_energy``,
+``lube_thickness``; about a factor 100 beyond realistic head-disk values), with a hint at
+the unit that was probably meant: ``InterfaceParams(lube_thickness_m=1.0)`` says "did you
+pass nanometres (nm)? use 1e-09".
 """
 
 from __future__ import annotations
@@ -73,6 +83,8 @@ from functools import cache, lru_cache
 import numpy as np
 from scipy import integrate, optimize, special
 from scipy.interpolate import CubicSpline
+
+from .slider import check_range
 
 __all__ = [
     "PART_NAMES",
@@ -125,6 +137,25 @@ def _non_negative(name: str, value: float) -> None:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
 
 
+# InterfaceParams field -> row of physics.slider.PHYSICAL_RANGES
+_PARAM_RANGES = {
+    "asperity_radius_m": "asperity_radius", "asperity_density_m2": "asperity_density", "sigma_m": "roughness",
+    "epsilon_m": "lj_length", "modulus_pa": "modulus", "friction": "friction",
+    "adhesion_energy_j_m2": "adhesion_energy", "lube_thickness_m": "lube_thickness",
+}
+
+
+def _no_nan(name: str, values: np.ndarray, note: str = " (±inf are accepted: the limits)") -> None:
+    """ValueError naming the first NaN entries of ``values`` (a spacing, interference ...)."""
+    bad = np.flatnonzero(np.isnan(values))
+    if bad.size:
+        shown = ", ".join(str(tuple(int(j) for j in np.unravel_index(int(i), values.shape))) if values.ndim > 1
+                          else str(int(i)) for i in bad[:5])
+        where = "" if values.ndim == 0 else f" at index {shown}{', ...' if bad.size > 5 else ''}"
+        raise ValueError(f"{name} is NaN{where} ({bad.size} of {values.size} values); a NaN has no interfacial "
+                         f"force{note}")
+
+
 @dataclass(frozen=True)
 class InterfaceParams:
     """Disk roughness, lubricant and surface-energy parameters (SI; defaults = Table 1).
@@ -157,8 +188,10 @@ class InterfaceParams:
                      "modulus_pa", "friction", "adhesion_energy_j_m2", "lube_thickness_m"):
             value = getattr(self, name)
             try:
+                if isinstance(value, (bool, np.bool_)):
+                    raise TypeError
                 value = float(value)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ValueError(f"{name} must be a real number, got {value!r}") from None
             # Store plain floats so that equal parameter sets hash (and cache) alike.
             object.__setattr__(self, name, value)
@@ -167,6 +200,8 @@ class InterfaceParams:
             _positive(name, getattr(self, name))
         for name in ("friction", "adhesion_energy_j_m2", "lube_thickness_m"):
             _non_negative(name, getattr(self, name))
+        for name, quantity in _PARAM_RANGES.items():
+            check_range(name, getattr(self, name), quantity)
 
     @property
     def adhesion_scale_pa(self) -> float:
@@ -197,6 +232,7 @@ def asperity_adhesion_noncontact(s_m, params: InterfaceParams = InterfaceParams(
     """Lennard-Jones force (N, attractive, ≥ 0) of one asperity across a gap s ≥ 0 (m)
     between its lubricant and the slider; equals 2πRΔγ at s = 0."""
     s = np.asarray(s_m, dtype=float)
+    _no_nan("s_m", s)
     if np.any(s < 0):
         raise ValueError("s_m must be >= 0")
     scale = 2.0 * math.pi * params.asperity_radius_m * params.adhesion_energy_j_m2
@@ -295,8 +331,9 @@ def asperity_adhesion_solid(omega_m, params: InterfaceParams = InterfaceParams()
     relative); :func:`asperity_adhesion_solid_quadrature` is the independent check.
     Equals 2πRΔγ at ω = 0 and grows slowly (≈ ω^{1/3} for ω ≫ t, ε)."""
     omega = np.asarray(omega_m, dtype=float)
-    if np.any(omega < 0):
-        raise ValueError("omega_m must be >= 0")
+    _no_nan("omega_m", omega, "")
+    if np.any(omega < 0) or np.any(np.isinf(omega)):
+        raise ValueError("omega_m must be finite and >= 0")
     scale = 2.0 * math.pi * params.asperity_radius_m * params.adhesion_energy_j_m2
     return scale * _solid_shape(omega, params.lube_thickness_m, params.epsilon_m)
 
@@ -308,8 +345,8 @@ def asperity_adhesion_solid_quadrature(omega_m: float,
     r_t is found by Brent's method on the Hertz gap as written in the spec; the range is
     split where the LJ gap is 3ε and 100ε, and the tail beyond is mapped by r = r₂/τ."""
     omega = float(omega_m)
-    if omega < 0:
-        raise ValueError("omega_m must be >= 0")
+    if not math.isfinite(omega) or omega < 0:
+        raise ValueError(f"omega_m must be a finite number >= 0, got {omega!r}")
     R = params.asperity_radius_m
     eps = params.epsilon_m
     t = params.lube_thickness_m
@@ -520,14 +557,12 @@ class InterfaceTable:
         Returns a dict keyed by :data:`PART_NAMES` of arrays shaped like ``d_m`` (0-d for a
         scalar); with ``derivative=True`` returns ``(values, derivatives)``, the
         derivatives being the exact d-derivatives (Pa/m) of the returned values (the
-        interpolant is C¹, so they suit an analytic Newton Jacobian)."""
+        interpolant is C¹, so they suit an analytic Newton Jacobian).  A NaN spacing raises
+        ValueError naming its index."""
         d = np.asarray(d_m, dtype=float)
+        _no_nan("spacing d_m", d)
         shape = d.shape
         flat = np.maximum(d.ravel(), _D_CLIP_M)
-        nan = np.isnan(flat)
-        has_nan = bool(nan.any())
-        if has_nan:
-            flat[nan] = self.d_min_m  # evaluated harmlessly, overwritten below
         n = flat.size
         values = np.empty((4, n))
         slopes = np.empty((4, n)) if derivative else None
@@ -535,10 +570,6 @@ class InterfaceTable:
             stop = min(start + _CHUNK, n)
             self._evaluate_chunk(flat[start:stop], values[:, start:stop],
                                  None if slopes is None else slopes[:, start:stop])
-        if has_nan:
-            values[:, nan] = np.nan
-            if slopes is not None:
-                slopes[:, nan] = np.nan
         out = {name: values[k].reshape(shape) for k, name in enumerate(PART_NAMES)}
         if not derivative:
             return out
@@ -620,7 +651,8 @@ def _cached_table(params: InterfaceParams) -> InterfaceTable:
 
 def interface_pressures(d_m, params: InterfaceParams = InterfaceParams()):
     """Interfacial pressures (Pa, ≥ 0) at spacings ``d_m`` (m, any shape): a dict keyed by
-    :data:`PART_NAMES`; same as ``interface_table(params).evaluate(d_m)``."""
+    :data:`PART_NAMES`; same as ``interface_table(params).evaluate(d_m)``.  A NaN in ``d_m``
+    raises ValueError naming its index; ±∞ give the limits (see the module docstring)."""
     return interface_table(params).evaluate(d_m)
 
 
@@ -643,6 +675,8 @@ def interface_pressures_quadrature(d_m: float,
     if unknown:
         raise ValueError(f"unknown parts {sorted(unknown)}; expected some of {PART_NAMES}")
     d = float(d_m)
+    if not math.isfinite(d):
+        raise ValueError(f"d_m must be a finite number for the reference quadrature, got {d!r}")
     R = params.asperity_radius_m
     sigma = params.sigma_m
     eps = params.epsilon_m

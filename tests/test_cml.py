@@ -388,6 +388,122 @@ def test_malformed_run_dat_names_line_and_field(tmp_path, fields, where, what):
 
 
 # ---------------------------------------------------------------------------------------
+# geometry against the outline, physical ranges, corrupt counts (the issue's holes)
+
+
+def test_rail_entirely_outside_the_slider_is_an_error_naming_rail_and_line(tmp_path):
+    rails = [(1, rect(0.1, 0.1, 0.9, 0.4), [0.0]), (1, rect(1.1, 0.1, 1.3, 0.4), [100.0])]  # slider 1 x 0.5 mm
+    path = rail_dat(tmp_path / "rail.dat", rails)
+    with pytest.raises(SliderFormatError, match=r"rail\.dat: line 11: rail 2: lies entirely outside the slider "
+                                                r"outline \[0, 1\] x \[0, 0.5\] mm"):
+        read_rail(path)
+    # the same through the Slider loaders
+    with pytest.raises(SliderFormatError, match="rail 2: lies entirely outside"):
+        load_slider(path)
+    # a rail in um where mm were meant lies far away
+    path = rail_dat(tmp_path / "far.dat", [(1, rect(100, 100, 900, 400), [0.0])])
+    with pytest.raises(SliderFormatError, match=r"line 5: rail 1: has a vertex at \(100, 100\) mm, more than 10"):
+        read_rail(path)
+
+
+def test_rail_partly_outside_warns_small_overshoot_does_not(tmp_path):
+    from physics.slider import SliderGeometryWarning
+
+    path = rail_dat(tmp_path / "rail.dat", [(1, rect(0.1, 0.1, 0.9, 0.4), [0.0]),
+                                            (1, rect(0.8, 0.3, 1.2, 0.45), [50.0])])
+    with pytest.warns(SliderGeometryWarning, match=r"rail\.dat: line 11: rail 2 reaches 0\.2 mm past the trailing "
+                                                   r"edge x = 1 mm: 50\s*% of its area lies outside"):
+        s = slider_from_cml(path)
+    assert s.recess(np.array(0.95 * MM), np.array(0.35 * MM)) == pytest.approx(50 * NM)
+    # rails drawn a micrometre past the edges (as CML files do, e.g. flying-td's rail 1) load silently
+    path = rail_dat(tmp_path / "edge.dat", [(1, [(-0.001, -0.001, 0), (1.001, -0.001, 0), (1.001, 0.501, 0),
+                                                 (-0.001, 0.501, 0)], [0.0])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        slider_from_cml(path)
+
+
+@pytest.mark.parametrize("edit, where, what", [
+    (lambda ls: ls.__setitem__(9, "1.5"), "line 10", "rail 1 depth (m) = 1.5 is outside the physical range "
+                                                     "[-0.001, 0.001] m (recess depth or height); did you pass "
+                                                     "micrometres (µm)? use 1.5e-06"),
+    (lambda ls: ls.__setitem__(2, "1.0 0.5 0.2"), "line 3", "slider size: xl (m) = 1 is outside the physical range "
+                                                            "[1e-05, 0.1] m (slider length/width); did you pass "
+                                                            "millimetres (mm)? use 0.001"),
+    (lambda ls: ls.__setitem__(11, "0 0 10"), "line 12", "twist (m) = 10 is outside"),
+    (lambda ls: ls.__setitem__(10, "0.05 0.5 0"), "line 11", "taper depth xt * ht (m) = 0.025 is outside"),
+    (lambda ls: ls.__setitem__(3, "1 100000000000"), "line 11", "wall point counts: expected 100000000000 values"),
+    (lambda ls: ls.__setitem__(9, "9" * 400), "line 10", "'depth' expected a finite number, got '999"),
+])
+def test_rail_dat_ranges_and_corrupt_counts(tmp_path, edit, where, what):
+    path = rail_dat(tmp_path / "rail.dat", [(1, rect(0.1, 0.1, 0.9, 0.4), [0.0])])
+    lines = path.read_text(encoding="latin-1").splitlines()
+    edit(lines)
+    path.write_bytes(("\n".join(lines) + "\n").encode("latin-1"))
+    with pytest.raises(SliderFormatError) as exc:
+        read_rail(path)
+    msg = str(exc.value)
+    assert str(path) in msg and f"{where}:" in msg and what in msg, msg
+
+
+def test_huge_repeat_counts_and_integers_are_read_without_expanding(tmp_path):
+    path = rail_dat(tmp_path / "rail.dat", [(1, rect(0.1, 0.1, 0.9, 0.4), [0.0])])
+    lines = path.read_text(encoding="latin-1").splitlines()
+    lines[11] = "999999999999*0.0"  # crown camber twist: a repeat far longer than the record
+    path.write_text("\n".join(lines) + "\n", encoding="latin-1")
+    rail = read_rail(path)
+    assert (rail.crown_m, rail.camber_m, rail.twist_m) == (0.0, 0.0, 0.0)
+    lines[3] = "1" + "0" * 30 + " 0"  # numRails: an integer no Fortran reads
+    path.write_text("\n".join(lines) + "\n", encoding="latin-1")
+    with pytest.raises(SliderFormatError, match="line 4: .*'numRails' expected an integer of at most 18 digits"):
+        read_rail(path)
+
+
+def _run_line(path, text):
+    return path.read_text(encoding="latin-1").splitlines().index(text) + 1
+
+
+@pytest.mark.parametrize("fields, value_line, what", [
+    (dict(load="2.0 6.3E-005 0 0 0 0"), "2.0 6.3E-005 0 0 0 0",
+     "load f0 (kg-force) = 2 is outside the physical range [1e-05, 0.1] kgf (suspension load); did you pass "
+     "gram-force (gf)? use 0.002"),
+    (dict(rpms="-7200"), "-7200", "rpm[1] must be a finite number > 0, got -7200"),
+    (dict(radii="27"), "27", None),  # 27 m is far out but not unphysical for the range check
+    (dict(radii="2.7E-006"), "2.7E-006", "radius[1] (m) = 2.7e-06 is outside the physical range [0.0001, 10000] m"),
+    (dict(skews="95"), "95", "skew[1] must be within (-90, 90) degrees, got 95"),
+    (dict(alts="1e6"), "1e6", "altitude[1] = 1e+06 m is outside the range [-10000, 40000] m"),
+    (dict(torques="3.2e5 0 1e-4 1.745e-5 1.745e-5"), "3.2e5 0 1e-4 1.745e-5 1.745e-5",
+     "pitch static torque xfs (µN m) = 320000 is outside the physical range [-1000, 1000] µN m"),
+    (dict(additional="*****Additional Parameters*****\n  temperature\n  1e300\n"), "  1e300",
+     "additional parameter 'temperature' = 1e+300: the temperature must be within (-273.15, 1000] degrees C"),
+    (dict(air="1.0135E+002 5.5300E-008 1.8060E-005",
+          additional="*****Additional Parameters*****\n  use_standard_air\n  0\n"),
+     "1.0135E+002 5.5300E-008 1.8060E-005", "air parameters: p0 (Pa) = 101.35 is outside the physical range "
+                                            "[1000, 1e+07] Pa (ambient pressure); did you pass kilopascals (kPa)?"),
+])
+def test_run_dat_ranges_name_line_and_field(tmp_path, fields, value_line, what):
+    path = run_dat(tmp_path / "run.dat", **fields)
+    if what is None:
+        read_run(path)
+        return
+    with pytest.raises(SliderFormatError) as exc:
+        read_run(path)
+    msg = str(exc.value)
+    assert str(path) in msg and f"line {_run_line(path, value_line)}:" in msg and what in msg, msg
+
+
+def test_conditions_cml_cannot_represent_are_format_errors(tmp_path):
+    """A speed outside the physical range (radius x rpm) and a pivot off the slider are
+    SliderFormatError (a ValueError) naming the file."""
+    rail = rail_dat(tmp_path / "rail.dat", [(1, rect(0.1, 0.1, 0.8, 0.4), [0.0])], size=(0.85, 0.7, 0.23))
+    with pytest.raises(SliderFormatError, match=r"run\.dat: radius 100\.0 m, rpm 10000\.0: speed_m_s = 104720 is "
+                                                r"outside"):
+        read_cml(rail, run_dat(tmp_path / "run.dat", radii="100"))
+    with pytest.raises(SliderFormatError, match=r"run\.dat: the pivot .* lies outside the slider"):
+        read_cml(rail, run_dat(tmp_path / "run.dat", load="8.0E-004 6.3E-003 0 0 0 0"))
+
+
+# ---------------------------------------------------------------------------------------
 # run.dat -> Conditions
 
 

@@ -93,6 +93,52 @@ def test_invalid_params_message_shows_the_value():
         InterfaceParams(sigma_m=-1e-9)
 
 
+@pytest.mark.parametrize("field, value, hint", [
+    ("lube_thickness_m", 1.0, r"1 is outside the physical range 0 or \[1e-12, 1e-06\] m "
+                              r"\(lubricant thickness\); did you pass nanometres \(nm\)\? use 1e-09"),
+    ("sigma_m", 0.654, r"did you pass nanometres \(nm\)\? use 6.54e-10"),
+    ("epsilon_m", 0.3, r"did you pass nanometres \(nm\)\? use 3e-10"),
+    ("asperity_radius_m", 6.384, r"did you pass micrometres \(µm\)\? use 6.384e-06"),
+    ("asperity_density_m2", 9.871, r"did you pass per square micrometre \(1/µm²\)\? use 9.871e\+12"),
+    ("modulus_pa", 111.59, r"did you pass gigapascals \(GPa\)\? use 1.1159e\+11"),
+    ("adhesion_energy_j_m2", 151.0, r"did you pass millijoules per square metre \(mJ/m²\)\? use 0.151"),
+    ("friction", 20.0, r"did you pass a percentage \(%\)\? use 0.2"),
+])
+def test_params_off_by_orders_of_magnitude_suggest_the_unit(field, value, hint):
+    """The issue: a lubricant thickness of 1 m was accepted."""
+    with pytest.raises(ValueError, match=f"^{field} = .*{hint}"):
+        InterfaceParams(**{field: value})
+
+
+def test_params_ranges_keep_the_realistic_and_swept_values():
+    for t_nm in (0.0, 0.1, 0.5, 0.8, 1.2, 2.0, 5.0):
+        InterfaceParams(lube_thickness_m=t_nm * NM)
+    InterfaceParams(sigma_m=0.05 * NM, adhesion_energy_j_m2=0.0, friction=0.0)
+    InterfaceParams(sigma_m=5 * NM, adhesion_energy_j_m2=0.3, modulus_pa=1e9, asperity_radius_m=50e-9)
+
+
+def test_nan_spacing_is_an_error_naming_the_index():
+    """The issue: interface_pressures(nan) returned NaN."""
+    with pytest.raises(ValueError, match=r"^spacing d_m is NaN \(1 of 1 values\)"):
+        interface_pressures(math.nan)
+    with pytest.raises(ValueError, match=r"spacing d_m is NaN at index 1, 3 \(2 of 4 values\)"):
+        interface_pressures(np.array([1.0, np.nan, 2.0, np.nan]) * NM)
+    with pytest.raises(ValueError, match=r"at index \(1, 0\) \(1 of 4 values\)"):
+        interface_table(InterfaceParams()).evaluate(np.array([[1.0, 2.0], [np.nan, 3.0]]) * NM, derivative=True)
+    for fn, arg in ((asperity_adhesion_noncontact, np.nan), (asperity_adhesion_solid, [0.0, np.nan])):
+        with pytest.raises(ValueError, match="is NaN"):
+            fn(arg)
+    with pytest.raises(ValueError, match="omega_m must be finite"):
+        asperity_adhesion_solid(np.inf)
+    with pytest.raises(ValueError, match="omega_m must be a finite number >= 0, got nan"):
+        asperity_adhesion_solid_quadrature(math.nan)
+    with pytest.raises(ValueError, match="d_m must be a finite number"):
+        interface_pressures_quadrature(math.inf)
+    # infinite spacings remain the limits (no force far away, finite deep in contact)
+    far = interface_pressures(np.array([np.inf, -np.inf]))
+    assert all(np.isfinite(far[name]).all() for name in PART_NAMES)
+
+
 def test_zero_friction_adhesion_and_lube_are_allowed():
     p = InterfaceParams(friction=0.0, adhesion_energy_j_m2=0.0, lube_thickness_m=0.0)
     values = interface_pressures(np.array([-1.0, 0.5, 3.0]) * NM, p)
@@ -293,7 +339,8 @@ def test_tails_are_finite_non_negative_and_zero_safe():
     far_above = interface_pressures(np.array([1e-6, 1.0, np.inf]))
     for name in PART_NAMES[1:]:
         assert np.all(far_above[name] == 0.0)
-    assert np.isnan(interface_pressures(np.nan)["contact"])
+    with pytest.raises(ValueError, match="NaN"):  # an error, not a NaN result (the issue)
+        interface_pressures(np.nan)
 
 
 @pytest.mark.parametrize("t_nm", (0.0, 1.0, 2.0))

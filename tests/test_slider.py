@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -61,7 +62,7 @@ def test_conditions_replace_and_validation():
     (lambda d: d["regions"][1]["polygon"].__setitem__(1, [0.2, "a"]),
      r"regions\[1\] \('front cross rail'\)\.polygon\[1\]"),
     (lambda d: d["operating"].__setitem__("slip", "bgk"), r"operating: unknown slip model 'bgk'"),
-    (lambda d: d.__setitem__("width_mm", -1), r"width_mm: must be > 0"),
+    (lambda d: d.__setitem__("width_mm", -1), r"width_mm must be a finite number > 0, got -1"),
     (lambda d: d.__setitem__("pivot_mm", [2.0, 0.3]), r"pivot_m .* outside the slider"),
 ])
 def test_malformed_file_names_the_field(tmp_path, mutate, match):
@@ -133,3 +134,192 @@ def test_load_slider_reads_cml_files(tmp_path):
     assert s.conditions.load_gf == pytest.approx(2.0) and s.conditions.speed_m_s == pytest.approx(15.0)
     with pytest.raises(ValueError, match="run= is for CML"):
         load_slider("femto-public", run=folder / "run.dat")
+
+
+# ---------------------------------------------------------------------------------------
+# strict keys, physical ranges, geometry against the outline (the issue's holes)
+
+def write(tmp_path, d, name="femto.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(d))
+    return path
+
+
+def test_misspelled_operating_key_is_an_error_naming_the_nearest_key(tmp_path):
+    """The issue: `operating.load_g: 20` flew at the default 2 gf without a word."""
+    d = femto_dict()
+    del d["operating"]["load_gf"]
+    d["operating"]["load_g"] = 20
+    path = write(tmp_path, d)
+    with pytest.raises(SliderFormatError, match=r"femto\.json: unknown key 'operating\.load_g'; did you mean "
+                                                r"'load_gf'\?"):
+        load_slider(path)
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda d: d.__setitem__("lenght_mm", 0.85), r"unknown key 'lenght_mm'; did you mean 'length_mm'\?"),
+    (lambda d: d.__setitem__("colour", "red"), r"unknown key 'colour'; known keys: base_recess_nm, description"),
+    (lambda d: d.__setitem__("Pivot_MM", [0.4, 0.3]), r"unknown key 'Pivot_MM'; did you mean 'pivot_mm'\?"),
+    (lambda d: d["regions"][2].__setitem__("recess", 10), r"unknown key \"regions\[2\] \('left side rail'\)\.recess\"; "
+                                                          r"did you mean 'recess_nm'\?"),
+    (lambda d: d["protrusion"].__setitem__("centre_mm", [0.8, 0.3]),
+     r"unknown key 'protrusion\.centre_mm'; did you mean 'center_mm'\?"),
+    (lambda d: d["operating"].update(slipp="fk", disk_rpm=7200),
+     r"unknown key 'operating\.slipp'; did you mean 'slip'\?; unknown key 'operating\.disk_rpm'"),
+    (lambda d: d.__setitem__("_comment", "x"), r"unknown key '_comment'"),  # no free-form keys but description
+    (lambda d: d["regions"][0].__setitem__("description", 3), r"regions\[0\] \('leading step'\)\.description: "
+                                                               r"expected a string \(a comment\)"),
+])
+def test_unknown_keys_are_errors_at_every_level(tmp_path, mutate, match):
+    d = femto_dict()
+    mutate(d)
+    with pytest.raises(SliderFormatError, match=match):
+        load_slider(write(tmp_path, d))
+
+
+def test_description_is_the_comment_key_of_every_object(tmp_path):
+    d = femto_dict()
+    for obj in (d, d["regions"][0], d["operating"]):
+        obj["description"] = "a comment"
+    d["protrusion"]["description"] = "the shipped file has one here too"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = load_slider(write(tmp_path, d))
+    assert s.description == "a comment"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the shipped file loads as before: no warning, no error
+        shipped = load_slider("femto-public")
+    assert shipped.conditions.load_gf == 2.0 and len(shipped.regions) == 6
+
+
+def test_duplicate_keys_and_json_edge_cases_are_format_errors(tmp_path):
+    text = json.dumps(femto_dict()).replace('"width_mm": 0.7', '"width_mm": 0.7, "width_mm": 7', 1)
+    with pytest.raises(SliderFormatError, match="key 'width_mm' appears twice"):
+        load_slider(write_text(tmp_path, text))
+    with pytest.raises(SliderFormatError, match="not valid JSON"):  # deep nesting: RecursionError inside json
+        load_slider(write_text(tmp_path, "[" * 100_000))
+    with pytest.raises(SliderFormatError, match="not valid JSON"):  # an integer beyond Python's digit limit
+        load_slider(write_text(tmp_path, '{"length_mm": ' + "9" * 5000 + "}"))
+    d = femto_dict()
+    d["length_mm"] = 10**400  # valid JSON, too large for a float
+    with pytest.raises(SliderFormatError, match="length_mm: expected a finite number"):
+        load_slider(write(tmp_path, d))
+    d = femto_dict()
+    d["operating"]["load_gf"] = float("nan")
+    with pytest.raises(SliderFormatError, match=r"operating\.load_gf: expected a finite number, got nan"):
+        load_slider(write(tmp_path, d))
+    d = femto_dict()
+    d["pivot_mm"] = [True, 0.3]
+    with pytest.raises(SliderFormatError, match=r"pivot_mm: expected \[x, y\] numbers"):
+        load_slider(write(tmp_path, d))
+
+
+def write_text(tmp_path, text):
+    path = tmp_path / "text.json"
+    path.write_text(text)
+    return path
+
+
+def test_region_entirely_outside_the_outline_is_an_error(tmp_path):
+    d = femto_dict()
+    d["regions"][3]["polygon"] = [[0.9, 0.1], [1.2, 0.1], [1.2, 0.3], [0.9, 0.3]]
+    with pytest.raises(SliderFormatError, match=r"regions\[3\] \('right side rail'\)\.polygon: lies entirely outside "
+                                                r"the slider outline \[0, 0.85\] x \[0, 0.7\] mm"):
+        load_slider(write(tmp_path, d))
+    # along an edge only (no area on the slider) counts as outside; a polygon around the slider does not
+    d["regions"][3]["polygon"] = [[0.85, 0.1], [0.95, 0.1], [0.95, 0.3], [0.85, 0.3]]
+    with pytest.raises(SliderFormatError, match="entirely outside"):
+        load_slider(write(tmp_path, d))
+    d["regions"][3]["polygon"] = [[-0.001, -0.001], [0.851, -0.001], [0.851, 0.701], [-0.001, 0.701]]
+    load_slider(write(tmp_path, d))
+    # mm given as um: a vertex hundreds of slider lengths away
+    d["regions"][3]["polygon"] = [[200, 570], [620, 570], [620, 650], [200, 650]]
+    with pytest.raises(SliderFormatError, match=r"polygon: has a vertex at \(200, 570\) mm, more than 10 slider "
+                                                r"lengths/widths outside the slider .*wrong units"):
+        load_slider(write(tmp_path, d))
+
+
+def test_region_partly_outside_warns_with_the_share_outside(tmp_path):
+    d = femto_dict()
+    d["regions"][5]["polygon"] = [[0.68, 0.25], [0.95, 0.25], [0.95, 0.45], [0.68, 0.45]]  # 0.1 mm past the TE
+    with pytest.warns(physics.slider.SliderGeometryWarning,
+                      match=r"regions\[5\] \('trailing pad'\)\.polygon reaches 0\.1 mm past the trailing edge x = 0\.85"
+                            r" mm: 37\s*% of its area lies outside"):
+        s = load_slider(write(tmp_path, d))
+    assert s.recess(np.array(0.84e-3), np.array(0.35e-3)) == 0.0  # the part on the slider is painted
+    # an overshoot within 1 % of the length is what CML files do to reach an edge: no warning
+    d["regions"][5]["polygon"] = [[0.68, 0.25], [0.855, 0.25], [0.855, 0.45], [0.68, 0.45]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_slider(write(tmp_path, d))
+
+
+@pytest.mark.parametrize("where, key, value, match", [
+    ("", "length_mm", 0.00085, r"length_mm = 0.00085 is outside the physical range \[0.01, 100\] mm \(slider "
+                               r"length/width\); did you pass metres \(m\)\? use 0.85"),
+    ("", "thickness_mm", 230, r"did you pass micrometres \(µm\)\? use 0.23"),
+    ("", "base_recess_nm", 1.5e-6, None),  # tiny but physical (|depth| may be anything up to 1 mm)
+    ("", "base_recess_nm", 1.5e9, r"base_recess_nm = 1.5e\+09 is outside the physical range \[-1e\+06, 1e\+06\] nm"),
+    ("operating", "load_gf", 2000, r"operating\.load_gf = 2000 is outside the physical range \[0.01, 100\] gf "
+                                   r"\(suspension load\); did you pass milligram-force \(mgf\)\? use 2"),
+    ("operating", "load_gf", 0.002, r"did you pass kilogram-force \(kgf\)\? use 2"),
+    ("operating", "mean_free_path_nm", 63.5e-9, r"did you pass metres \(m\)\? use 63.5"),
+    ("operating", "viscosity_pa_s", 18.06, r"did you pass micropascal seconds \(µPa s\)\? use 1.806e-05"),
+    ("operating", "ambient_pressure_pa", 101.325, r"did you pass kilopascals \(kPa\)\? use 101325"),
+    ("operating", "ambient_pressure_pa", 1.0, r"did you pass atmospheres \(atm\)\? use 101325"),
+    ("operating", "disk_speed_m_s", 15000, r"did you pass millimetres per second \(mm/s\)\? use 15"),
+    ("operating", "pitch_static_torque_uNm", 3e-7, None),
+    ("operating", "disk_radius_mm", 3e-5, r"disk_radius_mm = 3e-05 is outside the physical range \[0.1, 1e\+07\] mm"),
+    ("protrusion", "base_peak_nm", 17.3e6, r"protrusion\.base_peak_nm = 1.73e\+07 is outside"),
+    ("protrusion", "flattened_scale", 125, r"protrusion\.flattened_scale = 125 is outside .*did you pass a "
+                                           r"percentage \(%\)\? use 1.25"),
+])
+def test_values_off_by_orders_of_magnitude_suggest_the_unit(tmp_path, where, key, value, match):
+    d = femto_dict()
+    (d[where] if where else d)[key] = value
+    if match is None:
+        load_slider(write(tmp_path, d))
+        return
+    with pytest.raises(SliderFormatError, match=match):
+        load_slider(write(tmp_path, d))
+
+
+def test_conditions_and_slider_check_the_same_ranges():
+    with pytest.raises(ValueError, match=r"load_n = 2 is outside the physical range \[9.80665e-05, 0.980665\] N "
+                                         r"\(suspension load\); did you pass gram-force \(gf\)\? use 0.0196133"):
+        Conditions(load_n=2.0)
+    with pytest.raises(ValueError, match=r"mean_free_path_m = 63.5 .*nanometres \(nm\)\? use 6.35e-08"):
+        Conditions(mean_free_path_m=63.5)
+    with pytest.raises(ValueError, match=r"load_gf = 0.002 .*kilogram-force"):
+        Conditions().with_load_gf(0.002)
+    with pytest.raises(ValueError, match=r"speed_m_s must be a finite number, got inf"):
+        Conditions(speed_m_s=float("inf"))
+    with pytest.raises(ValueError, match=r"length_m = 0.85 is outside .*millimetres \(mm\)\? use 0.00085"):
+        Slider(name="x", length_m=0.85, width_m=0.7e-3, thickness_m=0.23e-3)
+    with pytest.raises(ValueError, match="protrusion .* lies entirely outside the slider"):
+        load_slider().replace(protrusion=physics.Protrusion(center_m=(2e-3, 0.35e-3), half_width_m=(0.1e-3, 0.1e-3)))
+    # the study's sweeps and the tests' extreme cases stay inside the ranges
+    Conditions(speed_m_s=1e-3, disk_radius_m=1e3).with_load_gf(60.0)
+
+
+def test_documented_range_table_matches_physical_ranges():
+    """The table in physics.slider's docstring is PHYSICAL_RANGES, row by row."""
+    import re
+
+    from physics.slider import PHYSICAL_RANGES
+
+    lines = physics.slider.__doc__.splitlines()
+    rules = [i for i, line in enumerate(lines) if line.startswith("=================  ")]
+    assert len(rules) == 3
+    rows = {line[:19].strip(): line[63:].strip() for line in lines[rules[1] + 1:rules[2]]}
+    assert set(rows) == set(PHYSICAL_RANGES)
+    for name, accepted in rows.items():
+        r = PHYSICAL_RANGES[name]
+        scale = GF if name == "load" else 1.0
+        found = re.findall(r"\d+(?:\.\d+)?(?:e[-+]?\d+)?", accepted.replace("0 or", ""))
+        numbers = [float(v) * scale for v in found[:2]]
+        if r.kind == "signed":
+            assert accepted.startswith("abs <=") and numbers[0] == pytest.approx(r.hi), name
+        else:
+            assert numbers == [pytest.approx(r.lo), pytest.approx(r.hi)], (name, numbers)
+            assert accepted.startswith("0 or") == (r.kind == "nonneg" and r.lo > 0), name
