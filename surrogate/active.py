@@ -100,7 +100,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
     done_rounds = {e["round"]: e for e in log["rounds"]}
     log["rounds"] = []
     ranges = {k: tuple(space.parameters[k]) for k in space.varied}
-    generate(space, data, workers=workers, progress=progress)
+    generate(space, data, workers=workers, progress=progress, allow_failures=True)
     ids = [d["design_id"] for d in space.designs()]
     stopped = "rounds"
     for r in range(settings.rounds + 1):
@@ -126,7 +126,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
             break
         entry["proposed"] = props
         atomic_write_text(log_path, json.dumps(log, indent=1))  # the proposals before the solver runs
-        generate(space, data, workers=workers, progress=progress, extra_designs=props)
+        generate(space, data, workers=workers, progress=progress, extra_designs=props, allow_failures=True)
         ids = ids + [i for i in _ids_of(space, data, props) if i not in ids]
         entry["seconds"] = round(time.perf_counter() - t0, 1)
         atomic_write_text(log_path, json.dumps(log, indent=1))
