@@ -23,15 +23,14 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
-from physics.__main__ import cli_error
-from surrogate.training import DEFAULT_CONFIG, cli_main, train_ensemble
+DEFAULT_CONFIG = "configs/default.yaml"  # = surrogate.training.DEFAULT_CONFIG (imported below, after the checks)
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] in ("fit", "validate", "test", "predict") or any(a in ("--print_config",) for a in argv):
+        from surrogate.training import cli_main
+
         cli_main(argv)
         return 0
     ap = argparse.ArgumentParser(description="Train the surrogate ensemble (the main job); see also "
@@ -44,8 +43,14 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="solver processes for the verification")
     ap.add_argument("overrides", nargs="*", help="LightningCLI overrides, e.g. --trainer.max_epochs=50 (after --)")
     a = ap.parse_args(argv)
+    from physics.__main__ import cli_error
+
     try:
-        _check_args(a)
+        _check_args(a)  # before the heavy imports: a bad option answers at once
+        import torch
+
+        from surrogate.training import train_ensemble
+
         torch.set_num_threads(min(2, torch.get_num_threads()))
         t0 = time.perf_counter()
         metrics = train_ensemble(a.config, a.members, a.out, tuple(a.overrides), a.plots, a.verify, a.workers)

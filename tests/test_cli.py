@@ -80,6 +80,10 @@ def test_expected_errors_are_one_line_with_status_2(tmp_path, capsys):
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
+    import train
+    from surrogate.training import DEFAULT_CONFIG
+
+    assert train.DEFAULT_CONFIG == DEFAULT_CONFIG  # train.py answers bad options before importing torch
     for args, text in ((["--members", "0"], "--members must be >= 1, got 0"),
                        (["--config", str(tmp_path / "none.yaml")], "config file not found")):
         proc = subprocess.run([sys.executable, "train.py", *args], cwd=root, capture_output=True, text=True,

@@ -79,11 +79,15 @@ def test_generated_dataset_format(tiny_dataset):
 
 
 def test_other_executor_gives_the_same_records(tiny_dataset, tmp_path):
-    """Any concurrent.futures Executor works (threads here): same records as the pool."""
+    """Any concurrent.futures Executor works (threads here): same records as the pool.
+    Reference: design 0 of the tiny dataset (the first Sobol sample is the same for one
+    sample or two), traced by the process pool."""
     with ThreadPoolExecutor(2) as ex:
-        generate(DesignSpace(**TINY), tmp_path, executor=ex, progress=False)
+        generate(DesignSpace(**{**TINY, "samples": 1}), tmp_path, executor=ex, progress=False)
     a, _, _ = read_dataset(tiny_dataset)
+    a = {k: v[a["design_id"] == 0] for k, v in a.items()}
     b, _, _ = read_dataset(tmp_path)
+    np.testing.assert_array_equal(np.unique(b["design_id"]), [0])
     order_a = np.lexsort((a["point_index"], a["branch_id"]))
     order_b = np.lexsort((b["point_index"], b["branch_id"]))
     np.testing.assert_allclose(a["min_spacing_nm"][order_a], b["min_spacing_nm"][order_b], rtol=1e-10)

@@ -5,7 +5,7 @@ fields replaced, removed or added, arbitrary documents, arbitrary bytes), each e
 into a usable design space (finite values, a valid grid, designs inside the ranges) or
 raise ``ValueError`` naming the file and a field that was broken: never another
 exception, a hang (each input has a 10 s alarm) or a NaN.  ``test_report_inputs_tried``
-prints how many inputs were tried (``FUZZ_EXAMPLES`` scales the number of examples)."""
+prints how many inputs were tried (``HDI_FUZZ_SCALE=k`` multiplies the number of examples)."""
 
 import atexit
 import collections
@@ -29,7 +29,7 @@ from physics import dataset as ds
 from physics.dataset import DesignSpace
 from physics.grid import GridSettings
 
-SCALE = float(os.environ.get("FUZZ_EXAMPLES", "1"))
+SCALE = float(os.environ.get("HDI_FUZZ_SCALE", "1"))
 TRIED = collections.Counter()
 FOLDER = Path(tempfile.mkdtemp(prefix="fuzz-design-space-"))
 atexit.register(shutil.rmtree, FOLDER, True)

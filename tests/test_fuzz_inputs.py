@@ -11,7 +11,7 @@ raises ValueError.
 
 Only loading is exercised (no solver), so the module runs in seconds.  The inputs tried are
 counted per loader and reported at the end of the module (a line in the terminal output;
-``HDI_FUZZ_COUNTS=path.json`` also writes them to a file).  ``HDI_FUZZ_EXAMPLES=n`` changes
+``HDI_FUZZ_COUNTS=path.json`` also writes them to a file).  ``HDI_FUZZ_SCALE=k`` multiplies
 the number of examples per test (default: 300 for each test, 100 for JSON text corruption).
 """
 
@@ -39,7 +39,7 @@ from physics.cml import CMLPolygon, CMLRail, CMLRun, CMLWall, CMLWarning, read_c
 from physics.interface import PART_NAMES, InterfaceParams, interface_pressures
 from physics.slider import SliderGeometryWarning, slider_from_dict
 
-EXAMPLES = int(os.environ.get("HDI_FUZZ_EXAMPLES", "300"))
+EXAMPLES = max(1, int(300 * float(os.environ.get("HDI_FUZZ_SCALE", "1"))))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.function_scoped_fixture])

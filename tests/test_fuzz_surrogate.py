@@ -6,9 +6,11 @@ never another exception, a hang, or a NaN where a state is reported.
 
 The surrogate here is two untrained members (the landmark head and pinning included, so
 the log-design path is exercised) with a recorded training domain.  Each test counts the
-inputs hypothesis actually generated and checks the count (the README quotes it)."""
+inputs hypothesis actually generated and checks the count (the README quotes it);
+``HDI_FUZZ_SCALE=k`` multiplies the number of examples."""
 
 import math
+import os
 import re
 
 import numpy as np
@@ -21,7 +23,7 @@ from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS
 from surrogate.model import SurrogateMLP
 from surrogate.predict import OutOfDomainWarning, Surrogate
 
-EXAMPLES = 150
+EXAMPLES = max(1, int(150 * float(os.environ.get("HDI_FUZZ_SCALE", "1"))))
 N_IN, N_T = len(BRANCH_INPUTS), len(DEFAULT_TARGETS)
 NZ = {"inputs": list(BRANCH_INPUTS), "targets": list(DEFAULT_TARGETS), "x_mean": [1.0, 1.0, 0.5, 0.5],
       "x_std": [0.2, 0.2, 0.5, 0.3], "y_mean": [20.0, 3.0, 4.0, 100.0, 0.0], "y_std": [10.0, 2.0, 2.0, 5.0, 1.0]}
