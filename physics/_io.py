@@ -11,6 +11,7 @@ process dies is isolated and reported to ``on_error`` without losing the others.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -66,6 +67,24 @@ def atomic_target(path):
             tmp.unlink()
         except FileNotFoundError:
             pass
+
+
+class DuplicateKeyError(ValueError):
+    """A JSON object that names a key twice (``json`` would silently keep the last)."""
+
+
+def json_loads_unique(text: str):
+    """``json.loads`` that refuses a key given twice in one object (DuplicateKeyError)."""
+    def hook(pairs):
+        out = {}
+        for key, value in pairs:
+            if key in out:
+                raise DuplicateKeyError(f"key {key!r} appears twice in one object (a duplicate key: JSON keeps "
+                                        f"only the last)")
+            out[key] = value
+        return out
+
+    return json.loads(text, object_pairs_hook=hook)
 
 
 def atomic_write_text(path, text: str) -> None:

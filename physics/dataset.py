@@ -90,7 +90,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import FolderLockedError, atomic_target, atomic_write_text, folder_lock, remove_stale_temps, run_parallel
+from ._io import (
+    FolderLockedError,
+    atomic_target,
+    atomic_write_text,
+    folder_lock,
+    json_loads_unique,
+    remove_stale_temps,
+    run_parallel,
+)
 
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
@@ -249,7 +257,7 @@ class DesignSpace:
         except UnicodeDecodeError as exc:
             raise ValueError(f"{path}: not UTF-8 text ({exc})") from None
         try:
-            data = _load_yaml(text) if is_yaml else json.loads(text, object_pairs_hook=_unique_keys)
+            data = _load_yaml(text) if is_yaml else json_loads_unique(text)
         except RecursionError:
             raise ValueError(f"{path}: not valid {fmt}: nested too deeply") from None
         except Exception as exc:  # noqa: BLE001 - yaml.YAMLError, json's ValueError, an over-long integer
@@ -297,13 +305,6 @@ class DesignSpace:
                 for i in range(len(x))]
 
 
-def _unique_keys(pairs) -> dict:
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise ValueError(f"duplicate key {_short(k)}")
-        out[k] = v
-    return out
 
 
 _MAX_FLOW_DEPTH = 100

@@ -81,7 +81,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import json
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -91,6 +90,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import DuplicateKeyError, json_loads_unique
 from .slip import check_model
 
 GF = 9.80665e-3  # newtons per gram-force
@@ -905,22 +905,11 @@ def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | Non
             )
         text, source = res.read_text(encoding="utf-8"), f"{name_or_path} (built-in)"
     try:
-        data = json.loads(text, object_pairs_hook=_no_duplicate_keys)
-    except _DuplicateKey as exc:
+        data = json_loads_unique(text)
+    except DuplicateKeyError as exc:
         raise SliderFormatError(f"{source}: {exc}") from None
     except (ValueError, RecursionError) as exc:  # JSONDecodeError, an over-long integer, deep nesting
         raise SliderFormatError(f"{source}: not valid JSON: {exc}") from None
     return slider_from_dict(data, source)
 
 
-class _DuplicateKey(Exception):
-    pass
-
-
-def _no_duplicate_keys(pairs):
-    out = {}
-    for key, value in pairs:
-        if key in out:
-            raise _DuplicateKey(f"key {key!r} appears twice in one object (JSON keeps only the last)")
-        out[key] = value
-    return out

@@ -146,8 +146,8 @@ def test_malformed_files_name_the_file_and_the_field(tmp_path):
                                                              r"\['lube'\] \('lube': did you mean 'lube_nm'\?\)"),
         "d.yaml": ("parameters: {tp_nm: [0, 10]}\nsamples: 4\nsamples: 8", r"d.yaml: not valid YAML: duplicate key "
                                                                        r"'samples'"),
-        "d.json": ('{"parameters": {"tp_nm": [0, 10]}, "seed": 1, "seed": 2}', r"d.json: not valid JSON: duplicate "
-                                                                            r"key 'seed'"),
+        "d.json": ('{"parameters": {"tp_nm": [0, 10]}, "seed": 1, "seed": 2}', r"d.json: not valid JSON: key 'seed' "
+                                                                            r"appears twice"),
         "s.json": ('{"parameters": {"tp_nm": [0, 10]', r"s.json: not valid JSON"),
         "r.yaml": ("parameters: {tp_nm: [0, 10], lube_nm: [1.0]}", r"r.yaml: parameters.lube_nm must be a number or "
                                                                   r"a range \[min, max\] of two numbers"),
