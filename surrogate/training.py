@@ -297,25 +297,20 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     # through the TP inversion: of the predicted states at the point's TP on its branch,
     # the one nearest its position, if within S_MATCH of it (a state the surrogate does not
     # find counts as missed -- not as the error of another state on the same branch at that
-    # TP, e.g. the flying branch's start for a point on its unstable tail; so does a solver state
-    # at TP < 0, where that tail can dip and no query may ask)
-    tp = cols["tp_nm"][m]
-    ok = tp >= 0
-    st = sur.predict({c: cols[c][m][ok] for c in sur.design_parameters}, tp[ok])
-    ds = np.abs(st["s"] - cols["branch_frac"][m][ok][:, None])
-    cand = np.full((len(tp), ds.shape[1]), np.inf)
-    cand[ok] = np.where((st["branch"] == br[ok][:, None]) & (ds <= S_MATCH), ds, np.inf)
+    # TP, e.g. the flying branch's start for a point on its unstable tail).  Over the solver
+    # states a user can ask about: those at TP >= 0 (the unstable tail can dip below 0).
+    q = cols["tp_nm"][m] >= 0
+    st = sur.predict({c: cols[c][m][q] for c in sur.design_parameters}, cols["tp_nm"][m][q])
+    ds = np.abs(st["s"] - cols["branch_frac"][m][q][:, None])
+    cand = np.where((st["branch"] == br[q][:, None]) & (ds <= S_MATCH), ds, np.inf)
     j = cand.argmin(1)
     found = np.isfinite(cand.min(1))
-
-    def pick(k):
-        v = np.full(len(tp), np.nan)
-        v[ok] = st[k][np.arange(int(ok.sum())), j[ok]]
-        return v
-
+    pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
+    res["inverted_points"] = int(q.sum())  # (the held-out solver states at TP < 0 are not queried)
     res["inverted_found_fraction"] = float(found.mean())
-    res["inverted_mae_min_spacing_nm"] = float(np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m])[found].mean())
-    res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable)[found].mean())
+    res["inverted_mae_min_spacing_nm"] = float(
+        np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m][q])[found].mean())
+    res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable[q])[found].mean())
     out = {split: res, "boundaries": boundary_errors(sur, dm, split), "speed": speed(sur)}
     return out
 
