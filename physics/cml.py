@@ -1388,12 +1388,33 @@ def write_run(run: CMLRun, path) -> Path:
     return path
 
 
+def _save_pois(slider: Slider) -> list[tuple[float, float]]:
+    """The four POIs :func:`save_cml` writes: the transducer, then the trailing edge of the
+    pad it sits on (the last region containing it) at the transducer's y and at the pad's
+    two trailing corners, nudged 1e-8 L inside (CML's POI heights include the local depth:
+    points at x = L would read the recess behind the pad).  A transducer on no region:
+    the trailing-edge centre and the slider's two trailing corners."""
+    L, W = slider.length_m, slider.width_m
+    tx, ty = slider.transducer_m
+    eps = 1e-8 * L
+    pads = [r for r in slider.regions if bool(r.contains(np.array(tx), np.array(ty)))]
+    if pads:
+        poly = np.asarray(pads[-1].polygon, float)
+        x_te, y_lo, y_hi = poly[:, 0].max() - eps, poly[:, 1].min() + eps, poly[:, 1].max() - eps
+        pts = [(x_te, ty), (x_te, y_lo), (x_te, y_hi)]
+        depth = float(slider.recess(np.array(tx), np.array(ty)))
+        xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        if np.allclose(slider.recess(xs, ys), depth, rtol=0, atol=1e-12):
+            return [(tx, ty), *pts]
+    return [(tx, ty), (L, W / 2), (L, 0.0), (L, W)]
+
+
 def save_cml(slider: Slider, directory) -> Path:
     """Write ``slider`` (a region slider) as ``rail.dat`` and ``run.dat`` in ``directory``.
 
     Regions become flat rails (istep 1, no walls) in painting order, with the base recess,
-    no taper, crown, camber or twist.  POIs: the transducer, then the trailing-edge centre
-    and the two trailing corners (CML reads at least 4).  The disk: the conditions'
+    no taper, crown, camber or twist.  POIs: the transducer, then three points on the
+    trailing edge of its pad (:func:`_save_pois`; CML reads at least 4).  The disk: the conditions'
     ``disk_radius_m``, or for a uniform-speed slider ``SAVE_DISK_RADIUS_M`` (10 m), with
     the rpm that gives the slider's speed there (at 10 m the velocity varies by ~1e-5
     across the slider) and CML skew = -skew_deg (see
@@ -1409,7 +1430,7 @@ def save_cml(slider: Slider, directory) -> Path:
     c = slider.conditions
     # a rotating-disk slider keeps its radius; a uniform-speed one goes far out on the disk
     radius = c.disk_radius_m if c.disk_radius_m is not None else SAVE_DISK_RADIUS_M
-    pois = [slider.transducer_m, (L, W / 2), (L, 0.0), (L, W)]
+    pois = _save_pois(slider)
     rail = CMLRail(
         length_m=L, width_m=W, thickness_m=slider.thickness_m, base_recess_m=slider.base_recess_m,
         rails=tuple(CMLPolygon(tuple(map(tuple, reg.polygon)), (0,) * len(reg.polygon), 1, (reg.recess_m,))

@@ -695,3 +695,19 @@ def test_cml_example_folders():
     assert h_poi1 == pytest.approx(0.62, abs=0.01)
     assert tfc3.pivot_m == pytest.approx((0.488 * MM, 0.35 * MM))
     assert tfc3.conditions.mean_free_path_m == pytest.approx(68.6e-9, abs=0.05e-9)  # standard air
+
+
+def test_saved_pois_lie_on_the_transducer_pad(tmp_path):
+    """CML reports a POI's height with the local depth: the POIs save_cml writes must lie
+    on the pad of the transducer (the slider's own recess map there equals the transducer's),
+    not at x = L in the recess behind it (they read ~1.5 um there before).  Reference: the
+    femto-public pad, whose trailing edge is x = 0.845 mm, y = 0.25 .. 0.45 mm."""
+    from physics import save_cml
+
+    s = load_slider()
+    rail = read_rail(save_cml(s, tmp_path / "c") / "rail.dat")
+    x, y = np.array(rail.pois_m).T
+    assert (x[0], y[0]) == pytest.approx(s.transducer_m)
+    np.testing.assert_allclose(s.recess(x, y), s.recess(np.array(x[0]), np.array(y[0])), atol=1e-15)
+    np.testing.assert_allclose(x[1:] * 1e3, 0.845, atol=1e-6)
+    np.testing.assert_allclose(np.sort(y[1:]) * 1e3, [0.25, 0.35, 0.45], atol=1e-6)
