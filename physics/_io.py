@@ -375,6 +375,20 @@ def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, execu
         raise errors[0]
 
 
+def _settle(fut, job, ok, fail) -> bool:
+    """Hand a finished future's result to ``ok`` or its exception to ``fail``; False when
+    its worker died (the pool broke: which job killed it is not known yet)."""
+    try:
+        res = fut.result()
+    except BrokenProcessPool:
+        return False
+    except Exception as exc:  # noqa: BLE001 - any job error is the job's result
+        fail(job, exc)
+        return True
+    ok(job, res)
+    return True
+
+
 def _run_local(fn, jobs, n, ok, fail) -> None:
     """The local pool: at most ``n`` jobs in flight, so that when a worker dies the jobs
     that may have died with it (those in flight) are known; each of those is rerun alone in
@@ -397,15 +411,8 @@ def _run_local(fn, jobs, n, ok, fail) -> None:
                 finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     i = inflight.pop(fut)
-                    try:
-                        res = fut.result()
-                    except BrokenProcessPool:
+                    if not _settle(fut, jobs[i], ok, fail):
                         broken.append(i)
-                        continue
-                    except Exception as exc:  # noqa: BLE001
-                        fail(jobs[i], exc)
-                        continue
-                    ok(jobs[i], res)
         finally:
             procs = _processes(ex)
             ex.shutdown(wait=True, cancel_futures=True)
@@ -424,16 +431,8 @@ def _run_local(fn, jobs, n, ok, fail) -> None:
                     fut = ex.submit(fn, *jobs[i])
                 pools[fut] = (i, ex, _processes(ex))
             for fut in as_completed(pools):
-                i = pools[fut][0]
-                try:
-                    res = fut.result()
-                except BrokenProcessPool:
+                if not _settle(fut, jobs[pools[fut][0]], ok, fail):
                     dead.append(fut)
-                    continue
-                except Exception as exc:  # noqa: BLE001
-                    fail(jobs[i], exc)
-                    continue
-                ok(jobs[i], res)
         finally:
             for _, ex, _ in pools.values():
                 ex.shutdown(wait=True, cancel_futures=True)
