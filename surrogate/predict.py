@@ -59,15 +59,16 @@ def _column(v, name: str) -> torch.Tensor:
         raise ValueError(f"{name} must be numbers, got {v!r:.80}") from None
 
 
-def _check_physical(name: str, v: torch.Tensor) -> None:
-    """ValueError naming the first non-finite or non-physical value of a query column: the
-    design parameters are positive quantities (thickness, width factor, roughness, energy,
-    load, speed), a heater's TP* is >= 0."""
-    bad = ~torch.isfinite(v) | ((v < 0) if name == "tp_nm" else (v <= 0))
+def check_physical(name: str, v) -> None:
+    """ValueError naming the first non-finite or non-physical value of a query column (numpy
+    or torch): the design parameters are positive quantities (thickness, width factor,
+    roughness, energy, load, speed), a heater's TP* is >= 0."""
+    v = np.asarray(v, dtype=np.float64)
+    bad = ~np.isfinite(v) | ((v < 0) if name == "tp_nm" else (v <= 0))
     if bad.any():
-        first = float(v[bad].reshape(-1)[0])
         rule = "finite and >= 0" if name == "tp_nm" else "finite and > 0"
-        raise ValueError(f"{name} must be {rule}, got {first!r} ({int(bad.sum())} such value(s))")
+        raise ValueError(f"{name} must be {rule}, got {float(v[bad].reshape(-1)[0])!r} "
+                         f"({int(bad.sum())} such value(s))")
 
 
 def _is_torch(designs) -> bool:
@@ -171,7 +172,7 @@ class Surrogate:
             cols.append(_column(tp_nm, "tp_nm"))
             names.append("tp_nm")
         for c, v in zip(names, cols):
-            _check_physical(c, v)
+            check_physical(c, v)
         try:
             cols = torch.broadcast_tensors(*cols)
         except RuntimeError:

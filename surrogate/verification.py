@@ -69,6 +69,8 @@ def design_columns(model, designs) -> dict:
     """The surrogate's design parameters from ``designs`` (a dict of arrays or a
     DataFrame; numpy or torch), broadcast together and flattened to one row per design,
     as float64 arrays; a clear error for a missing, non-finite or non-positive value."""
+    from surrogate.predict import check_physical
+
     if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):
         designs = {c: designs[c].to_numpy() for c in designs.columns}
     if not isinstance(designs, dict):
@@ -82,9 +84,7 @@ def design_columns(model, designs) -> dict:
     cols = np.broadcast_arrays(*[np.asarray(_numpy(designs[c]), dtype=np.float64) for c in names])
     flat = {c: v.reshape(-1) for c, v in zip(names, cols)}
     for c, v in flat.items():
-        bad = ~np.isfinite(v) | (v <= 0)
-        if bad.any():
-            raise ValueError(f"{c} must be finite and > 0, got {v[bad][0]!r}")
+        check_physical(c, v)
     return flat
 
 
