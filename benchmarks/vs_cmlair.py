@@ -448,14 +448,19 @@ def _cml_version(work: Path) -> str | None:
     return m.group(1) if m else None
 
 
-def project_case(rail: Path, run: Path, nx: int, ny: int):
-    """Cold equilibrium with the project: (record, equilibrium, slider, CMLWarning texts)."""
+def project_case(rail: Path, run: Path, nx: int, ny: int, shear: str = "ambient"):
+    """Cold equilibrium with the project: (record, equilibrium, slider, CMLWarning texts).
+    ``shear``: the mean free path of the Couette shear (``Conditions.shear_mean_free_path``;
+    "ambient" is CML's form)."""
+    import dataclasses
+
     import physics
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         t0, c0 = time.perf_counter(), time.process_time()
         slider = physics.load_slider(rail, run=run)
+        slider = slider.replace(conditions=dataclasses.replace(slider.conditions, shear_mean_free_path=shear))
         eq = physics.solve_equilibrium(slider, grid=physics.GridSettings(nx=nx, ny=ny))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     shape = eq.pressure.p_pa.shape if eq.converged else None
@@ -898,7 +903,7 @@ def compare_slider(name: str, args, previous: dict | None, out_dir: Path, work_r
 
     def one_project(nx, ny):
         print(f"  project {nx}x{ny} ...", flush=True)
-        rec, eq, slider, pnotes = project_case(rail_path, proj_run, nx, ny)
+        rec, eq, slider, pnotes = project_case(rail_path, proj_run, nx, ny, args.shear)
         rec["code"] = "project"
         print(f"    {'converged' if rec['converged'] else 'NOT converged: ' + rec['message']}; "
               f"{rec['wall_s']:.1f} s wall", flush=True)
@@ -1041,6 +1046,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sliders", default=",".join(SLIDERS), help=f"comma-separated subset of {','.join(SLIDERS)}")
     ap.add_argument("--grid", type=int, nargs="+", default=[161, 121, 321, 241], metavar="N",
                     help="project grids as NX NY pairs (default: 161 121 321 241, the default grid and 2x)")
+    ap.add_argument("--shear", choices=("ambient", "local"), default="ambient",
+                    help="mean free path in the project's Couette shear: 'ambient' (CML's form, default: the "
+                         "same physics on both sides) or 'local' (the project's default)")
     ap.add_argument("--cml-grid", nargs="+", default=["example", "257", "401"],
                     help="CML grids (n x n; 'example' = the run.dat's own), rounded as CML does to 16k+1")
     ap.add_argument("--cml-akmax", type=float, default=None, help="CML pressure tolerance for every slider")

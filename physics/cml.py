@@ -374,8 +374,6 @@ class CMLRun:
         """What this run asks of the solver that :class:`Conditions` does not carry
         (besides the rotating disk's velocity field, see :meth:`disk_velocity_m_s`)."""
         out = []
-        if self.use_imf == 1:
-            out.append(f"intermolecular forces (use_imf 1, A={self.ahc_j} J, B={self.bhc_jm6} J m^6)")
         if self.contact_on:
             out.append(f"asperity contact (icmod {self.icmod})")
         if self.elecpot_v != 0:
@@ -418,7 +416,8 @@ class CMLRun:
                 mean_free_path_m=lam, viscosity_pa_s=mu, load_n=self.load_kg * 1e3 * GF,
                 pitch_static_torque_nm=self.pitch_torque_unm * 1e-6,
                 roll_static_torque_nm=self.roll_torque_unm * 1e-6, slip=self.slip_model(),
-                disk_radius_m=radius)
+                disk_radius_m=radius, imf_a_j=(self.ahc_j or 0.0) if self.use_imf == 1 else 0.0,
+                imf_b_jm6=(self.bhc_jm6 or 0.0) if self.use_imf == 1 else 0.0)
         except NotImplementedError:
             raise
         except ValueError as exc:
@@ -1126,16 +1125,25 @@ class _CMLSurface:
                               "indices by position, so later edges get shifted walls (reproduced here)",
                               CMLWarning, stacklevel=3)
 
-    def band_lines(self) -> tuple[list[float], list[float]]:
-        """x and y of wall-band boundaries that are grid lines (axis-aligned walled edges)."""
-        xs, ys = [], []
-        for e in self.wall_edges:
-            for pair in (e.inner, e.outer):
-                if pair[0, 0] == pair[1, 0]:
-                    xs.append(float(pair[0, 0]))
-                if pair[0, 1] == pair[1, 1]:
-                    ys.append(float(pair[0, 1]))
-        return xs, ys
+    def step_edges(self) -> np.ndarray:
+        """Straight edges (k, 4) = (x1, y1, x2, y2) in m where the depth may step or kink:
+        the rails' edges (after CML's colinear-vertex removal), the wall bands' offset lines
+        at every point of their depth tables (inner to outer) and flush lines, and the end of
+        the leading-edge taper.  (The rounded wall
+        corners are not straight; there the flux segments are not cut.)"""
+        out = []
+        for xs, ys, _, _ in self.paint:
+            out += [(xs[k - 1], ys[k - 1], xs[k], ys[k]) for k in range(len(xs))]
+        for e in self.wall_edges:  # the band's offset lines at every point of its depth table
+            span = e.s[-1] - e.s[0]
+            for sk in e.s:
+                lam = (sk - e.s[0]) / span if span else 0.0
+                a, b = e.inner + lam * (e.outer - e.inner)
+                out.append((*a, *b))
+            out.append((*e.flush[0], *e.flush[1]))
+        if self.rail.taper_length_m != 0:
+            out.append((self.rail.taper_length_m, 0.0, self.rail.taper_length_m, self.rail.width_m))
+        return np.array(out, float).reshape(-1, 4)
 
     def __call__(self, x_m, y_m) -> np.ndarray:
         rail = self.rail
@@ -1231,7 +1239,7 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
     or the file.  Its ``transducer_m`` is the first POI (CML's "H(1)") when it lies on the
     slider, else the trailing-edge centre; ``pivot_m`` is the geometric centre plus the
     pivot offsets.  POIs and the disk's radius/rpm/skew stay on the returned
-    :class:`CMLRail` / :class:`CMLRun`.  Features Conditions does not carry (IMF, contact,
+    :class:`CMLRail` / :class:`CMLRun`.  Features Conditions does not carry (contact,
     extra cases, ...) are listed in a :class:`CMLWarning`; ones that would change what it
     does carry (unsupported slip model, suspension stiffness, humidity) raise
     NotImplementedError.
@@ -1262,16 +1270,13 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
     pois = rail.pois_m
     transducer = pois[0] if pois and 0 <= pois[0][0] <= L and 0 <= pois[0][1] <= W else (L, W / 2)
     notes.append("POIs (mm): " + ", ".join(f"({x * 1e3:g}, {y * 1e3:g})" for x, y in pois))
-    bx, by = surface.band_lines()
-    edges_x = sorted({float(p[0]) for r in rail.rails for p in r.vertices_m} | set(bx))
-    edges_y = sorted({float(p[1]) for r in rail.rails for p in r.vertices_m} | set(by))
     name = rail_path.parent.resolve().name if rail_path.name.lower() == "rail.dat" else rail_path.stem
     sources = str(rail_path) + (f" + {run_path}" if run_path is not None else "")
     try:
         slider = Slider(
             name=name, length_m=L, width_m=W, thickness_m=rail.thickness_m, base_recess_m=rail.base_recess_m,
             transducer_m=transducer, pivot_m=pivot, conditions=conditions, recess_fn=surface,
-            edges_x_m=tuple(edges_x), edges_y_m=tuple(edges_y),
+            step_edges_m=tuple(map(tuple, surface.step_edges().tolist())),
             description=f"CML Air {sources}: {rail.title}; " + "; ".join(notes))
     except ValueError as exc:
         raise SliderFormatError(f"{sources}: physics.Slider cannot represent this slider: {exc}") from None
@@ -1445,7 +1450,8 @@ def save_cml(slider: Slider, directory) -> Path:
         p0_pa=c.ambient_pressure_pa, mean_free_path_m=c.mean_free_path_m, viscosity_pa_s=c.viscosity_pa_s,
         load_kg=c.load_gf / 1e3, pivot_offset_x_m=slider.pivot_m[0] - L / 2,
         pivot_offset_y_m=slider.pivot_m[1] - W / 2, pitch_torque_unm=c.pitch_static_torque_nm * 1e6,
-        roll_torque_unm=c.roll_static_torque_nm * 1e6, iqpo=slip, standard_air=False)
+        roll_torque_unm=c.roll_static_torque_nm * 1e6, iqpo=slip, standard_air=False,
+        use_imf=int(bool(c.imf_a_j or c.imf_b_jm6)), ahc_j=c.imf_a_j, bhc_jm6=c.imf_b_jm6)
     write_rail(rail, directory / "rail.dat")
     write_run(run, directory / "run.dat")
     return directory

@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .grid import GridSettings
+from .quadrature import IntermolecularForces
 from .reynolds import AIR_FLOOR_M, H_REF, N_VARS, ReynoldsModel
 
 NM, URAD = 1e-9, 1e-6
@@ -119,7 +120,8 @@ class _Balance:
 
 def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) -> _Balance:
     """Net force and torques about the pivot, nondimensional, incl. shear, static
-    torques, load and the optional ``extra(v) -> (G, G_v, info)`` (interface forces)."""
+    torques, load, CML's intermolecular force when ``conditions`` set it (``imf_a_j``,
+    ``imf_b_jm6``) and the optional ``extra(v) -> (G, G_v, info)`` (interface forces)."""
     pa, L, B = model.pa, model.L, model.B
     T = model.slider.thickness_m
     sh, sh_P, sh_v = model.shear(p_int, v, jacobian=ev.R_P is not None)
@@ -140,12 +142,27 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
         G_v[1] += -T * sh_v[0] / scale[1]
         G_v[2] += -T * sh_v[1] / scale[2]
     info = {}
-    if extra is not None:
-        g, g_v, info = extra(v)
+    terms = [extra] if extra is not None else []
+    if conditions.imf_a_j or conditions.imf_b_jm6:
+        terms.append(_intermolecular(model, conditions))
+    for term in terms:
+        g, g_v, more = term(v)
+        info.update(more)
         G = G + g / scale
         if G_v is not None:
             G_v = G_v + g_v / scale[:, None]
     return _Balance(G, G_P, G_v, sh, info)
+
+
+def _intermolecular(model: ReynoldsModel, conditions):
+    """The (cached on the model) :class:`IntermolecularForces` of ``conditions``."""
+    key = (conditions.imf_a_j, conditions.imf_b_jm6)
+    cache = model.__dict__.setdefault("_imf_cache", {})
+    if key not in cache:
+        quad = getattr(model, "_surface_quadrature", None)
+        cache[key] = IntermolecularForces(model, *key, quadrature=quad)
+        model._surface_quadrature = cache[key].quad
+    return cache[key]
 
 
 def body_spacing(model: ReynoldsModel, v) -> float:

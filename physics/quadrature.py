@@ -2,10 +2,12 @@
 
 Interfacial pressures depend on the local spacing alone but vary on the scale of the
 roughness (sigma ~ 0.65 nm), which under a protrusion tip is a few micrometres of slider
-surface.  The quadrature uses the air-bearing grid's cells (midpoint rule; cells never
-straddle a recess step) and subdivides every ABS-level cell under the protrusion into
-sub-cells of 0.5 x 1 um, so the contact patch is resolved whatever the air-bearing grid
-(tests/test_stability.py checks it against a uniform 0.25 um grid: within 0.1 %).
+surface.  The quadrature uses the air-bearing grid's cells (midpoint rule) and subdivides
+every ABS-level cell under the protrusion into sub-cells of 0.5 x 1 um, each with the
+recess at its own centre (so a step edge at any angle is resolved there), so the contact
+patch is resolved whatever the air-bearing grid (tests/test_stability.py checks it
+against a uniform 0.25 um grid: within 0.1 %).  CML's intermolecular force uses the same
+quadrature (:class:`IntermolecularForces`).
 Forces depend on the attitude v = (h_te, pitch, roll, TP) only, not on the air pressure,
 so they add to the force balance and its v-Jacobian.
 """
@@ -58,8 +60,9 @@ class SurfaceQuadrature:
             pts_x.append(SX.ravel())
             pts_y.append(SY.ravel())
             w.append(np.full(SX.size, dx[i] * dy[j] / SX.size))
-            r.append(np.full(SX.size, rec[i, j]))
         px, py = np.concatenate(pts_x), np.concatenate(pts_y)
+        n_coarse = len(r[0])
+        r.append(model.slider.recess(px[n_coarse:], py[n_coarse:]))  # sub-cells: their own recess
         h0, c = model._spacing_coefficients(px, py, np.concatenate(r))
         return cls(px, py, np.concatenate(w), h0 * H_REF, c * H_REF)
 
@@ -123,3 +126,36 @@ class InterfaceForces:
 
     def min_spacing(self, v: np.ndarray) -> float:
         return float(self.quad.spacing(v).min())
+
+
+class IntermolecularForces:
+    """CML Air's intermolecular (van der Waals) pressure p(h) = -A / (6 pi h^3) +
+    B / (45 pi h^9) (positive away from the disk) over the whole slider surface, with the
+    surface quadrature of :class:`SurfaceQuadrature`; h is held above the air bearing's
+    floor (:data:`physics.reynolds.AIR_FLOOR_M`, smoothly) so a state in contact stays
+    finite.  Calling it with v returns (g, g_v, info) like :class:`InterfaceForces`."""
+
+    def __init__(self, model, a_j: float, b_jm6: float, quadrature: SurfaceQuadrature | None = None):
+        self.a, self.b = float(a_j), float(b_jm6)
+        self.quad = quadrature or SurfaceQuadrature.build(model)
+        xp, yp = model.slider.pivot_m
+        self.arm_pitch = xp - self.quad.x_m
+        self.arm_roll = yp - self.quad.y_m
+        self._floor = model.air_spacing
+
+    def pressure(self, h_m: np.ndarray):
+        """p (Pa) and dp/dh (Pa/m) at spacings ``h_m``."""
+        H, dH = self._floor(h_m / H_REF)
+        h = H * H_REF
+        p = -self.a / (6 * np.pi * h**3) + self.b / (45 * np.pi * h**9)
+        dp = (self.a / (2 * np.pi * h**4) - self.b / (5 * np.pi * h**10)) * dH
+        return p, dp
+
+    def __call__(self, v: np.ndarray):
+        q = self.quad
+        p, dp = self.pressure(q.spacing(v))
+        w = q.weight_m2
+        g = np.array([w @ p, (w * self.arm_pitch) @ p, (w * self.arm_roll) @ p])
+        g_v = np.stack([(w * dp) @ q.c, (w * self.arm_pitch * dp) @ q.c, (w * self.arm_roll * dp) @ q.c])
+        return g, g_v, {"intermolecular": float(g[0]), "intermolecular_pitch": float(g[1]),
+                        "intermolecular_roll": float(g[2])}

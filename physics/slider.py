@@ -387,7 +387,14 @@ class Conditions:
     rotates, and the local velocity varies over the slider (:meth:`velocity_field`), as in
     CML Air.  Static torques (N m) are applied about the
     pivot in the sense that increases pitch and roll.  ``slip`` is one of ``"fk"``
-    (Fukui–Kaneko, default), ``"first_order"`` or ``"continuum"``.
+    (Fukui–Kaneko, default), ``"first_order"`` or ``"continuum"``.  ``shear_mean_free_path``
+    is the mean free path in the slip-corrected Couette shear mu U / (h + 2 lambda):
+    ``"local"`` (default: lambda_a p_a / p, consistent with the local Knudsen number of the
+    flow factors, as the spec says) or ``"ambient"`` (lambda_a, what CML Air uses; for
+    side-by-side runs).  It moves the shear force by up to ~1.7x on a 7 nm slider and the
+    pitch by ~1.7 µrad (tfc3).  ``imf_a_j`` / ``imf_b_jm6`` (A in J, B in J m^6; default
+    0: off) add CML Air's intermolecular (van der Waals) pressure
+    -A / (6 pi h^3) + B / (45 pi h^9) over the whole slider surface (CML's ``use_imf``).
     """
 
     speed_m_s: float = 15.0
@@ -400,6 +407,9 @@ class Conditions:
     roll_static_torque_nm: float = 0.0
     slip: str = "fk"
     disk_radius_m: float | None = None
+    shear_mean_free_path: str = "local"
+    imf_a_j: float = 0.0
+    imf_b_jm6: float = 0.0
 
     def __post_init__(self):
         check_range("speed_m_s", self.speed_m_s, "speed")
@@ -415,6 +425,12 @@ class Conditions:
         if not isinstance(self.slip, str):
             raise ValueError(f"slip must be a string, got {self.slip!r}")
         check_model(self.slip)
+        for name, top in (("imf_a_j", 1e-15), ("imf_b_jm6", 1e-60)):
+            v = getattr(self, name)
+            if not (_is_finite_number(v) and 0 <= v <= top):
+                raise ValueError(f"{name} must be a number in [0, {top:g}], got {v!r}")
+        if self.shear_mean_free_path not in ("local", "ambient"):
+            raise ValueError(f"shear_mean_free_path must be 'local' or 'ambient', got {self.shear_mean_free_path!r}")
         if self.disk_radius_m is not None:
             check_range("disk_radius_m", self.disk_radius_m, "disk_radius")
 
@@ -538,8 +554,11 @@ class Slider:
 
     The recess map is either ``regions`` painted in order (later over earlier) over
     ``base_recess_m``, or a user function ``recess_fn(x_m, y_m) -> recess_m`` (arrays).
-    ``edges_x_m`` / ``edges_y_m`` list extra lines where the recess steps (the grid puts
-    lines there); for region sliders they are taken from the polygon vertices.
+    ``edges_x_m`` / ``edges_y_m`` list extra full-length lines where the recess steps, and
+    ``step_edges_m`` extra straight edges ``(x1, y1, x2, y2)`` (m) at any angle; for region
+    sliders the polygon edges are added.  The air bearing cuts its flux segments at every
+    crossing with these edges (:func:`physics.grid.split_segments`), and the grid puts lines
+    on the axis-parallel ones (:meth:`feature_lines`).
     """
 
     name: str
@@ -555,6 +574,7 @@ class Slider:
     recess_fn: RecessFn | None = None
     edges_x_m: tuple[float, ...] = ()
     edges_y_m: tuple[float, ...] = ()
+    step_edges_m: tuple[tuple[float, float, float, float], ...] = ()
     description: str = ""
 
     def __post_init__(self):
@@ -576,6 +596,9 @@ class Slider:
         for label, values in (("edges_x_m", self.edges_x_m), ("edges_y_m", self.edges_y_m)):
             if not all(_is_finite_number(v) for v in values):
                 raise ValueError(f"{label} must be finite numbers")
+        for i, e in enumerate(self.step_edges_m):
+            if not isinstance(e, (tuple, list)) or len(e) != 4 or not all(_is_finite_number(v) for v in e):
+                raise ValueError(f"step_edges_m[{i}] must be four finite numbers (x1, y1, x2, y2), got {e!r}")
         p = self.protrusion
         if p is not None:
             (cx, cy), (ax, ay) = p.center_m, p.half_width_m
@@ -593,13 +616,25 @@ class Slider:
             out[region.contains(x, y)] = region.recess_m
         return out
 
-    def feature_lines(self) -> tuple[np.ndarray, np.ndarray]:
-        """x and y lines (m) where the recess steps: region vertices and user edges."""
-        xs = list(self.edges_x_m)
-        ys = list(self.edges_y_m)
+    def step_edges(self) -> np.ndarray:
+        """Straight edges (k, 4) = (x1, y1, x2, y2) in m where the recess may step: the
+        region polygons' edges, ``step_edges_m`` and the ``edges_x_m`` / ``edges_y_m``
+        lines across the slider."""
+        out = [tuple(e) for e in self.step_edges_m]
         for region in self.regions:
-            xs += [p[0] for p in region.polygon]
-            ys += [p[1] for p in region.polygon]
+            pts = region.polygon
+            out += [(*pts[k - 1], *pts[k]) for k in range(len(pts))]
+        out += [(v, 0.0, v, self.width_m) for v in self.edges_x_m]
+        out += [(0.0, v, self.length_m, v) for v in self.edges_y_m]
+        return np.array(out, float).reshape(-1, 4)
+
+    def feature_lines(self) -> tuple[np.ndarray, np.ndarray]:
+        """x and y lines (m) of the axis-parallel step edges (the grid puts lines there;
+        edges at other angles are handled by cutting the flux segments, not by lines)."""
+        e = self.step_edges()
+        tol = 1e-9 * max(self.length_m, self.width_m)
+        xs = e[np.abs(e[:, 0] - e[:, 2]) <= tol, 0]
+        ys = e[np.abs(e[:, 1] - e[:, 3]) <= tol, 1]
         xs = np.array([v for v in xs if 0 < v < self.length_m])
         ys = np.array([v for v in ys if 0 < v < self.width_m])
         return np.unique(xs), np.unique(ys)

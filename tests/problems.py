@@ -23,11 +23,12 @@ def qbar(D, model):
     return 6.0 * poiseuille_flow_rate(D, model) / D
 
 
-def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 10e-9):
+def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 10e-9, breaks=()):
     """Infinitely wide slider bearing: solve the 1-D generalized Reynolds equation
     d/dX(Qbar P H^3 P' - Lam P H) = 0, P(0) = P(1) = 1, by shooting on the constant mass
     flux C with an adaptive stiff ODE integrator (Radau, rtol 1e-10), integrating from the
-    trailing edge back to the leading edge (the stable direction).
+    trailing edge back to the leading edge (the stable direction).  ``breaks`` (x in m):
+    where h jumps; the integration restarts there (P is continuous, P' jumps).
 
     Returns (X -> P callable, load per unit width in N/m, C)."""
     c = conditions
@@ -41,18 +42,30 @@ def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 
         h = H(X)
         return (lam * P * h - C) / (qbar(d0 * P * h, c.slip) * P * h**3)
 
-    def shoot(C):
-        sol = solve_ivp(rhs, (1.0, 0.0), [1.0], args=(C,), method="Radau", rtol=1e-10, atol=1e-12,
-                        dense_output=True)
-        return sol
+    knots = [1.0] + sorted((b / length_m for b in breaks if 0 < b < length_m), reverse=True) + [0.0]
 
-    lo, hi = lam * H(1.0), lam * H(0.0)
-    C = brentq(lambda C: shoot(C).y[0, -1] - 1.0, lo * (1 + 1e-12), hi * (1 - 1e-12), xtol=1e-14 * hi,
+    def shoot(C):
+        parts, p = [], 1.0
+        for a, b in zip(knots[:-1], knots[1:]):
+            eps = 1e-13 * (a - b)  # stay on the side of the interval being integrated
+            sol = solve_ivp(rhs, (a - eps, b + eps), [p], args=(C,), method="Radau", rtol=1e-10, atol=1e-12,
+                            dense_output=True)
+            parts.append((b, a, sol))
+            p = sol.y[0, -1]
+        return p, parts
+
+    lo, hi = lam * H(1.0 - 1e-12), lam * H(0.0)
+    C = brentq(lambda C: shoot(C)[0] - 1.0, lo * (1 + 1e-12), hi * (1 - 1e-12), xtol=1e-14 * hi,
                rtol=1e-13)
-    sol = shoot(C)
+    _, parts = shoot(C)
 
     def P(X):
-        return sol.sol(np.asarray(X, float))[0]
+        X = np.asarray(X, float)
+        out = np.empty(X.shape)
+        for b, a, sol in parts:
+            m = (X >= b) & (X <= a)
+            out[m] = sol.sol(X[m])[0]
+        return out
 
     xs = np.linspace(0, 1, 20001)
     load = np.trapezoid(P(xs) - 1.0, xs) * length_m * c.ambient_pressure_pa
@@ -65,6 +78,39 @@ def incompressible_plane_load(mu, U, L, h_out, ratio):
     Hamrock, Fundamentals of Fluid Film Lubrication, eq. 8.35)."""
     a = ratio
     return 6 * mu * U * L**2 / (h_out**2 * (a - 1) ** 2) * (np.log(a) - 2 * (a - 1) / (a + 1))
+
+
+def check_jacobians(model, conditions, v, seed: int = 0) -> None:
+    """Assert that the analytic dR/dP, dR/dv and force-balance Jacobians of ``model`` at
+    random interior pressures and attitude ``v`` match central differences (the
+    independent reference for every Jacobian the solver uses)."""
+    from physics.equilibrium import force_balance
+
+    rng = np.random.default_rng(seed)
+    p = 1 + 2 * rng.random(model.n)
+    ev = model.evaluate(p, v)
+    bal = force_balance(model, ev, p, v, conditions)
+    d = rng.standard_normal(model.n)
+    eps = 1e-6
+
+    def state(pp, vv):
+        e = model.evaluate(pp, vv, jacobian=False)
+        return e.R, force_balance(model, e, pp, vv, conditions).G
+
+    Rp, Gp = state(p + eps * d, v)
+    Rm, Gm = state(p - eps * d, v)
+    np.testing.assert_allclose(ev.R_P @ d, (Rp - Rm) / (2 * eps), rtol=1e-6, atol=1e-8 * np.abs(ev.R_P @ d).max())
+    np.testing.assert_allclose(bal.G_P @ d, (Gp - Gm) / (2 * eps), rtol=1e-6, atol=1e-12)
+    steps = np.array([1e-12, 1e-9, 1e-9, 1e-12])
+    for k in range(4):
+        dv = np.zeros(4)
+        dv[k] = steps[k]
+        Rp, Gp = state(p, v + dv)
+        Rm, Gm = state(p, v - dv)
+        fd_R = (Rp - Rm) / (2 * steps[k])
+        np.testing.assert_allclose(ev.R_v[:, k], fd_R, rtol=1e-5, atol=1e-6 * np.abs(fd_R).max() + 1e-300)
+        np.testing.assert_allclose(bal.G_v[:, k], (Gp - Gm) / (2 * steps[k]), rtol=1e-5,
+                                   atol=1e-6 * np.abs(bal.G_v[:, k]).max() + 1e-12)
 
 
 # ---------------------------------------------------------------------------------------

@@ -179,12 +179,20 @@ def test_flat_rails_are_painted_last_listed_wins_with_boundary_inside(tmp_path):
     # listed the other way round, the 200 nm rail wins the overlap
     rev = read_rail(rail_dat(tmp_path / "rev.dat", rails[1::-1]))
     assert cml_recess(rev)(np.array(0.5 * MM), np.array(0.25 * MM)) == pytest.approx(200 * NM)
-    # the Slider: recess_fn, grid lines on the vertices
+    # the Slider: recess_fn; every rail edge is a step edge (the flux segments are cut
+    # there) and the axis-parallel ones get grid lines
     s = slider_from_cml(tmp_path / "rail.dat")
     assert s.recess_fn is not None and s.name == tmp_path.name and s.conditions == Conditions()
+    edges = {tuple(np.round(e / MM, 9)) for e in s.step_edges()}
+    for r in rail.rails:
+        v = [tuple(np.round(np.array(p) / MM, 9)) for p in r.vertices_m]
+        assert {(*v[k - 1], *v[k]) for k in range(len(v))} <= edges
     fx, fy = s.feature_lines()
+    vertical = {e[0] for e in edges if e[0] == e[2]}
+    horizontal = {e[1] for e in edges if e[1] == e[3]}
+    assert {round(v / MM, 9) for v in fx} == {v for v in vertical if 0 < v < s.length_m / MM}
+    assert {round(v / MM, 9) for v in fy} == {v for v in horizontal if 0 < v < s.width_m / MM}
     assert {0.1, 0.4, 0.6, 0.9} <= {round(v / MM, 9) for v in fx}
-    assert {0.1, 0.2, 0.3, 0.4, 0.45, 0.49} <= {round(v / MM, 9) for v in fy}
     assert s.recess(x, y) == pytest.approx(d(x, y))
 
 
@@ -555,8 +563,9 @@ def test_slip_models(tmp_path, iqpo, slip, model):
 
 
 def test_features_conditions_cannot_carry(tmp_path):
-    """doc §3.4-3.7: suspension stiffness raises; IMF (icmod 3 legacy switch or use_imf) and
-    the SBL_params section of a modified solver are kept in CMLRun and reported."""
+    """doc §3.4-3.7: suspension stiffness raises; IMF (icmod 3 legacy switch or use_imf) is
+    carried into Conditions (A, B); the SBL_params section of a modified solver is kept in
+    CMLRun and reported."""
     rail = rail_dat(tmp_path / "rail.dat", [(1, rect(0.1, 0.1, 0.8, 0.4), [0.0])])
     stiff = run_dat(tmp_path / "stiff.dat", load="8e-4 0 0 1e-3 0 1")
     with pytest.raises(NotImplementedError, match="usestiff 1"):
@@ -565,9 +574,10 @@ def test_features_conditions_cannot_carry(tmp_path):
            "  1.0E-009  0.3E-009  1\n")
     imf = run_dat(tmp_path / "imf.dat", contact="3 5e-10 5e15 1e-19 1e-76", extra=sbl,
                   additional="*****Additional Parameters*****\nuse_standard_air\n1\n")
-    with pytest.warns(CMLWarning, match="intermolecular forces.*SBL_params"):
+    with pytest.warns(CMLWarning, match="SBL_params"):
         s, _, run = read_cml(rail, imf)
     assert (run.use_imf, run.icmod, run.ahc_j, run.bhc_jm6) == (1, 0, 1e-19, 1e-76)
+    assert (s.conditions.imf_a_j, s.conditions.imf_b_jm6) == (1e-19, 1e-76)
     assert run.extra_sections[0][1] == (("g_lube_thick(m)", 1e-9), ("g_air_diam(m)", 3e-10), ("if_mod_fh", 1.0))
     assert run.iwscale == 1 and s.conditions.load_gf == pytest.approx(0.8)
     contact = read_run(run_dat(tmp_path / "c.dat", contact="1 5e-10 5e15 1e-19 1e-76",
@@ -607,7 +617,8 @@ def test_json_to_cml_to_json_round_trip(tmp_path):
         assert vb == (va if isinstance(va, str) else pytest.approx(va, rel=1e-12, abs=1e-300)), f.name
     # a skewed, torqued, first-order variant keeps its conditions too (skew sign included)
     c = Conditions(speed_m_s=9.0, skew_deg=-12.0, load_n=3 * GF, pitch_static_torque_nm=0.3e-6,
-                   roll_static_torque_nm=-0.1e-6, slip="first_order", mean_free_path_m=60e-9)
+                   roll_static_torque_nm=-0.1e-6, slip="first_order", mean_free_path_m=60e-9, imf_a_j=1e-19,
+                   imf_b_jm6=1e-76)
     v = slider_from_cml(save_cml(a.replace(conditions=c, pivot_m=(0.4e-3, 0.36e-3)), tmp_path / "v"))
     for f in dataclasses.fields(Conditions):
         if f.name == "disk_radius_m":
@@ -677,8 +688,9 @@ def test_cml_example_folders():
         assert s.conditions.speed_m_s == pytest.approx(speed, abs=0.01) and s.conditions.slip == "fk"
         X, Y = np.meshgrid(np.linspace(0, s.length_m, 101), np.linspace(0, s.width_m, 81))
         assert np.isfinite(s.recess(X, Y)).all()
-    with pytest.warns(CMLWarning, match="intermolecular forces"):
+    with pytest.warns(CMLWarning, match="SBL_params"):
         flying = read_cml(Path(EXAMPLES) / "flying-td-model1")
+    assert flying[0].conditions.imf_a_j == 1e-19
     assert sum(r.is_ramp for r in flying[1].rails) == 2 and flying[2].extra_sections
     # femto-public: the CML files and the JSON slider describe the same surface
     cml, json_slider = slider_from_cml(Path(EXAMPLES) / "femto-public"), load_slider("femto-public")

@@ -39,6 +39,7 @@ BASE = {"name": "fuzz", "parameters": {"tp_nm": [0.0, 20.0], "lube_nm": [0.8, 1.
         "samples": 4, "sampler": "sobol", "seed": 0, "slider": "femto-public", "grid": {"nx": 41, "ny": 31}}
 FIELDS = [f.name for f in dataclasses.fields(DesignSpace)]
 GRID_FIELDS = [f.name for f in dataclasses.fields(GridSettings)]
+INT_GRID_FIELDS = [f.name for f in dataclasses.fields(GridSettings) if f.type in ("int", int)]
 PARAMS = list(ds.PARAMETERS)
 
 
@@ -220,7 +221,7 @@ def valid_space(draw):
     for k in draw(st.lists(st.sampled_from(PARAMS[1:]), unique=True, max_size=6)):
         params[k] = sorted(draw(st.lists(positive, min_size=2, max_size=2, unique=True))) if draw(st.booleans()) \
             else draw(positive)
-    grid = {k: draw(st.integers(5, 400)) if k in ("nx", "ny") else draw(positive)
+    grid = {k: draw(st.integers(5, 400)) if k in INT_GRID_FIELDS else draw(positive)
             for k in draw(st.lists(st.sampled_from(GRID_FIELDS), unique=True, max_size=4))}
     return {"parameters": params, "samples": draw(st.integers(1, 64)),
             "sampler": draw(st.sampled_from(["sobol", "lhs"])), "seed": draw(st.integers(0, 2**64)), "grid": grid}

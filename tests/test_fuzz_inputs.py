@@ -102,11 +102,11 @@ def finite(value, what: str) -> None:
 def check_slider(s) -> None:
     """Every number of a loaded slider, and its recess map on a coarse grid, is finite."""
     for name in ("length_m", "width_m", "thickness_m", "base_recess_m", "pivot_m", "transducer_m", "edges_x_m",
-                 "edges_y_m"):
+                 "edges_y_m", "step_edges_m"):
         finite(getattr(s, name), name)
     for f in dataclasses.fields(s.conditions):
         v = getattr(s.conditions, f.name)
-        if f.name != "slip" and v is not None:
+        if not isinstance(v, str) and v is not None:
             finite(v, f"conditions.{f.name}")
     for k, r in enumerate(s.regions):
         finite(r.recess_m, f"regions[{k}].recess_m")

@@ -10,10 +10,10 @@ import dataclasses
 
 import numpy as np
 import pytest
-from problems import incompressible_plane_load, plane_slider, reynolds_1d
+from problems import check_jacobians, incompressible_plane_load, plane_slider, reynolds_1d
 
 import physics
-from physics.equilibrium import force_balance, get_model
+from physics.equilibrium import get_model
 from physics.reynolds import bernoulli
 
 PA = 101325.0
@@ -105,31 +105,7 @@ def test_jacobian_matches_finite_differences(slip):
     m = get_model(s, cond, physics.GridSettings(nx=25, ny=21))
     v = np.array([8e-9, 60e-6, 2e-6, 8.5e-9])
     assert m.node_spacing(v).min() < 0.5e-9  # floor active
-    rng = np.random.default_rng(0)
-    p = 1 + 2 * rng.random(m.n)
-    ev = m.evaluate(p, v)
-    bal = force_balance(m, ev, p, v, cond)
-    d = rng.standard_normal(m.n)
-    eps = 1e-6
-
-    def state(pp, vv):
-        e = m.evaluate(pp, vv, jacobian=False)
-        return e.R, force_balance(m, e, pp, vv, cond).G
-
-    Rp, Gp = state(p + eps * d, v)
-    Rm, Gm = state(p - eps * d, v)
-    np.testing.assert_allclose(ev.R_P @ d, (Rp - Rm) / (2 * eps), rtol=1e-6, atol=1e-8 * np.abs(ev.R_P @ d).max())
-    np.testing.assert_allclose(bal.G_P @ d, (Gp - Gm) / (2 * eps), rtol=1e-6, atol=1e-12)
-    steps = np.array([1e-12, 1e-9, 1e-9, 1e-12])
-    for k in range(4):
-        dv = np.zeros(4)
-        dv[k] = steps[k]
-        Rp, Gp = state(p, v + dv)
-        Rm, Gm = state(p, v - dv)
-        fd_R = (Rp - Rm) / (2 * steps[k])
-        np.testing.assert_allclose(ev.R_v[:, k], fd_R, rtol=1e-5, atol=1e-6 * np.abs(fd_R).max())
-        np.testing.assert_allclose(bal.G_v[:, k], (Gp - Gm) / (2 * steps[k]), rtol=1e-5,
-                                   atol=1e-6 * np.abs(bal.G_v[:, k]).max() + 1e-12)
+    check_jacobians(m, cond, v)
 
 
 def test_pressure_newton_converges_quadratically_from_ambient():
