@@ -15,10 +15,8 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 import physics
-from physics.cml import read_cml
+from physics.cml import poi_heights_nm, read_cml
 
 
 def main():
@@ -35,10 +33,7 @@ def main():
         t = time.perf_counter()
         eq = physics.solve_equilibrium(slider)
         dt = time.perf_counter() - t
-        L, B = slider.length_m, slider.width_m
-        x, y = np.array(rail.poi_x_m), np.array(rail.poi_y_m)
-        h = (eq.h_te_nm * 1e-9 + eq.pitch_urad * 1e-6 * (L - x) - eq.roll_urad * 1e-6 * (y - B / 2)
-             + slider.recess(x, y)) * 1e9
+        h = poi_heights_nm(slider, eq.h_te_nm, eq.pitch_urad, eq.roll_urad, rail.pois_m)
         aside = "; ".join(str(w.message).split(": ", 1)[-1] for w in caught) or "nothing"
         status = "" if eq.converged else f" (NOT converged: {eq.message})"
         print(f"| {folder.name} | {', '.join(f'{v:.2f}' for v in h)} | {eq.pitch_urad:.2f} | {eq.roll_urad:.3f} | "

@@ -20,10 +20,8 @@ import sys
 import time
 import warnings
 
-import numpy as np
-
 import physics
-from physics.cml import read_cml
+from physics.cml import poi_heights_nm, read_cml
 
 
 def load(name: str, examples: str | None):
@@ -41,9 +39,7 @@ def solve(slider, pois, nx: int, ny: int) -> dict:
     t = time.process_time()
     eq = physics.solve_equilibrium(slider, grid=physics.GridSettings(nx=nx, ny=ny))
     cpu = time.process_time() - t
-    L, W = slider.length_m, slider.width_m
-    fh = [eq.h_te_nm + eq.pitch_urad * 1e-3 * (L - x) * 1e6 - eq.roll_urad * 1e-3 * (y - W / 2) * 1e6
-          + float(slider.recess(np.array(x), np.array(y))) * 1e9 for x, y in pois[:3]]
+    fh = poi_heights_nm(slider, eq.h_te_nm, eq.pitch_urad, eq.roll_urad, pois[:3])
     return dict(grid=f"{nx}×{ny}", converged=eq.converged, message=eq.message, h=eq.h_te_nm, pitch=eq.pitch_urad,
                 roll=eq.roll_urad, fh=fh, cpu=cpu, it=eq.iterations)
 

@@ -474,12 +474,10 @@ def project_case(rail: Path, run: Path, nx: int, ny: int, shear: str = "ambient"
 
 
 def poi_heights(slider, h_te_nm: float, pitch_urad: float, roll_urad: float, pois_m) -> list[float]:
-    """Spacing (nm) at the points of interest: the reference plane plus the local depth."""
-    L, W = slider.length_m, slider.width_m
-    x = np.array([p[0] for p in pois_m], float)
-    y = np.array([p[1] for p in pois_m], float)
-    h = h_te_nm * 1e-9 + pitch_urad * 1e-6 * (L - x) - roll_urad * 1e-6 * (y - W / 2) + slider.recess(x, y)
-    return [float(v) for v in h * 1e9]
+    """Spacing (nm) at the points of interest (:func:`physics.cml.poi_heights_nm`)."""
+    from physics.cml import poi_heights_nm
+
+    return poi_heights_nm(slider, h_te_nm, pitch_urad, roll_urad, pois_m)
 
 
 def stiffness_cml_units(K: np.ndarray, length_m: float, width_m: float) -> list[list[float]]:

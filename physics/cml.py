@@ -1283,6 +1283,17 @@ def read_cml(rail_path, run_path=None) -> tuple[Slider, CMLRail, CMLRun | None]:
     return slider, rail, run
 
 
+def poi_heights_nm(slider: Slider, h_te_nm: float, pitch_urad: float, roll_urad: float, pois_m) -> list[float]:
+    """Spacing (nm) at points of interest (x, y) in m, by CML's POI arithmetic: the ABS
+    reference plane at the attitude (h at the trailing-edge centre, pitch, roll) plus the
+    local depth of ``slider`` (no thermal protrusion)."""
+    L, W = slider.length_m, slider.width_m
+    x = np.array([p[0] for p in pois_m], float)
+    y = np.array([p[1] for p in pois_m], float)
+    h = h_te_nm * 1e-9 + pitch_urad * 1e-6 * (L - x) - roll_urad * 1e-6 * (y - W / 2) + slider.recess(x, y)
+    return [float(v) for v in h * 1e9]
+
+
 def slider_from_cml(rail_path, run_path=None) -> Slider:
     """A :class:`Slider` from CML Air files (see :func:`read_cml`)."""
     return read_cml(rail_path, run_path)[0]

@@ -305,8 +305,6 @@ class DesignSpace:
                 for i in range(len(x))]
 
 
-
-
 _MAX_FLOW_DEPTH = 100
 
 

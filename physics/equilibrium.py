@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .grid import GridSettings
-from .quadrature import IntermolecularForces
+from .quadrature import InterfaceForces, IntermolecularForces, SurfaceQuadrature
 from .reynolds import AIR_FLOOR_M, H_REF, N_VARS, ReynoldsModel
 
 NM, URAD = 1e-9, 1e-6
@@ -154,14 +154,19 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
     return _Balance(G, G_P, G_v, sh, info)
 
 
+def _surface_quadrature(model: ReynoldsModel) -> SurfaceQuadrature:
+    """The model's (cached) :class:`SurfaceQuadrature`, shared by its surface forces."""
+    if "_surface_quadrature" not in model.__dict__:
+        model._surface_quadrature = SurfaceQuadrature.build(model)
+    return model._surface_quadrature
+
+
 def _intermolecular(model: ReynoldsModel, conditions):
     """The (cached on the model) :class:`IntermolecularForces` of ``conditions``."""
     key = (conditions.imf_a_j, conditions.imf_b_jm6)
     cache = model.__dict__.setdefault("_imf_cache", {})
     if key not in cache:
-        quad = getattr(model, "_surface_quadrature", None)
-        cache[key] = IntermolecularForces(model, *key, quadrature=quad)
-        model._surface_quadrature = cache[key].quad
+        cache[key] = IntermolecularForces(model, *key, quadrature=_surface_quadrature(model))
     return cache[key]
 
 
@@ -560,11 +565,9 @@ def get_interface(model: ReynoldsModel, params):
     """Cached :class:`InterfaceForces` for a model and interface parameters (or None)."""
     if params is None:
         return None
-    from .quadrature import InterfaceForces
-
     cache = model.__dict__.setdefault("_interface_cache", {})
     if params not in cache:
-        cache[params] = InterfaceForces(model, params)
+        cache[params] = InterfaceForces(model, params, quadrature=_surface_quadrature(model))
     return cache[params]
 
 

@@ -31,8 +31,6 @@ MODELS = ("fk", "first_order", "continuum")
 
 SQRT_PI = float(np.sqrt(np.pi))
 _D_LOW = 0.01
-# Value of the lowest fit piece at D = 0.01, where the asymptotic continuation joins.
-_QP_LOW = -2.22919 * _D_LOW + 2.10673 + 0.01653 / _D_LOW - 0.0000694 / _D_LOW**2
 
 
 def check_model(model: str) -> str:
@@ -53,6 +51,10 @@ def _fk_piece(k: int, d: np.ndarray):
     if k == 1:
         return 0.13852 * d + 1.25087 + 0.15653 / d - 0.00969 / d**2, 0.13852 - 0.15653 / d**2 + 2 * 0.00969 / d**3
     return -2.22919 * d + 2.10673 + 0.01653 / d - 0.0000694 / d**2, -2.22919 - 0.01653 / d**2 + 2 * 0.0000694 / d**3
+
+
+# Value of the lowest fit piece at D = 0.01, where the asymptotic continuation joins.
+_QP_LOW = float(_fk_piece(0, _D_LOW)[0])
 
 
 def _fk_flow_rate(D: np.ndarray, derivative: bool):
