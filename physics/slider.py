@@ -23,7 +23,8 @@ of the format as a comment.  Keys (``*`` = required):
 * ``operating`` (all optional, defaults of :class:`Conditions`): ``description``,
   ``disk_speed_m_s``, ``skew_deg``, ``ambient_pressure_pa``, ``mean_free_path_nm``,
   ``viscosity_pa_s``, ``load_gf``, ``pitch_static_torque_uNm``, ``roll_static_torque_uNm``,
-  ``slip``, ``disk_radius_mm``.
+  ``slip``, ``disk_radius_mm``, ``shear_mean_free_path`` (``"local"`` or ``"ambient"``),
+  ``imf_a_j``, ``imf_b_jm6`` (CML's intermolecular force: A in J, B in J m^6).
 
 Numbers must be finite and within the physical ranges of :data:`PHYSICAL_RANGES` (checked
 in the file's unit, with a hint at the unit that was probably meant).  A region polygon
@@ -681,6 +682,8 @@ class Slider:
                 "roll_static_torque_uNm": c.roll_static_torque_nm * 1e6,
                 "slip": c.slip,
                 **({"disk_radius_mm": c.disk_radius_m * 1e3} if c.disk_radius_m is not None else {}),
+                **({"shear_mean_free_path": c.shear_mean_free_path} if c.shear_mean_free_path != "local" else {}),
+                **({"imf_a_j": c.imf_a_j, "imf_b_jm6": c.imf_b_jm6} if c.imf_a_j or c.imf_b_jm6 else {}),
             },
         }
         if self.protrusion is not None:
@@ -725,7 +728,8 @@ _PROTRUSION_KEYS = frozenset({"description", "center_mm", "half_width_mm", "base
                               "flattened_scale"})
 _OPERATING_KEYS = frozenset({"description", "disk_speed_m_s", "skew_deg", "ambient_pressure_pa",
                              "mean_free_path_nm", "viscosity_pa_s", "load_gf", "pitch_static_torque_uNm",
-                             "roll_static_torque_uNm", "slip", "disk_radius_mm"})
+                             "roll_static_torque_uNm", "slip", "disk_radius_mm", "shear_mean_free_path",
+                             "imf_a_j", "imf_b_jm6"})
 
 
 def unknown_key_message(key, known, where: str = "") -> str:
@@ -881,6 +885,10 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
             slip=rd.get(op, "slip", "operating", kind=str, required=False, default="fk"),
             disk_radius_m=(None if "disk_radius_mm" not in op
                            else num("disk_radius_mm", None, "disk_radius", "mm") * mm),
+            shear_mean_free_path=rd.get(op, "shear_mean_free_path", "operating", kind=str, required=False,
+                                        default="local"),
+            imf_a_j=rd.get(op, "imf_a_j", "operating", required=False, default=0.0),
+            imf_b_jm6=rd.get(op, "imf_b_jm6", "operating", required=False, default=0.0),
         )
     except SliderFormatError:
         raise

@@ -155,7 +155,8 @@ JSON_KEYS = sorted({"top level", "slider", "JSON", "regions", "operating", "prot
                     "center_mm", "half_width_mm", "base_peak_nm", "steepened_scale", "flattened_scale", "name",
                     "description", "disk_speed_m_s", "skew_deg", "ambient_pressure_pa", "mean_free_path_nm",
                     "viscosity_pa_s", "load_gf", "pitch_static_torque_uNm", "roll_static_torque_uNm", "slip",
-                    "disk_radius_mm", "unknown key", "appears twice"})
+                    "disk_radius_mm", "shear_mean_free_path", "imf_a_j", "imf_b_jm6", "unknown key",
+                    "appears twice"})
 JSON_FIELD = "|".join(re.escape(k) for k in JSON_KEYS)
 
 
@@ -255,7 +256,8 @@ def mutated_json(draw):
         if how == "operating":
             op = doc.get("operating")
             if isinstance(op, dict):
-                key = draw(st.sampled_from(sorted(op) + ["disk_radius_mm"]))
+                key = draw(st.sampled_from(sorted(op) + ["disk_radius_mm", "shear_mean_free_path", "imf_a_j",
+                                                         "imf_b_jm6"]))
                 op[key] = draw(st.one_of(BAD_VALUES, st.floats(1e-12, 1e12)))
             continue
         if how == "unknown":

@@ -42,6 +42,20 @@ def test_json_round_trip(tmp_path):
     assert a.protrusion.center_m == pytest.approx(b.protrusion.center_m, rel=1e-12)
 
 
+def test_json_carries_the_cml_air_options(tmp_path):
+    """The intermolecular force and the shear form survive a JSON round trip (written only
+    when set, so the default slider's file is unchanged); a bad value names its field."""
+    s = load_slider("femto-public")
+    assert not {"imf_a_j", "imf_b_jm6", "shear_mean_free_path"} & set(s.to_json_dict()["operating"])
+    c = dataclasses.replace(s.conditions, imf_a_j=8.9e-20, imf_b_jm6=1e-76, shear_mean_free_path="ambient")
+    d = s.replace(conditions=c).to_json_dict()
+    b = load_slider(write(tmp_path, d)).conditions
+    assert (b.imf_a_j, b.imf_b_jm6, b.shear_mean_free_path) == (8.9e-20, 1e-76, "ambient")
+    d["operating"]["shear_mean_free_path"] = "global"
+    with pytest.raises(SliderFormatError, match="shear_mean_free_path must be 'local' or 'ambient', got 'global'"):
+        load_slider(write(tmp_path, d))
+
+
 def test_conditions_replace_and_validation():
     c = load_slider().conditions
     assert dataclasses.replace(c, slip="continuum").slip == "continuum"
