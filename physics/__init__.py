@@ -2,7 +2,8 @@
 
 Data flow: slider geometry (``slider``) -> grid (``grid``) -> spacing -> air bearing
 (``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) ->
-equilibrium and stiffness (``equilibrium``) -> sweeps through folds (``continuation``) ->
+equilibrium and stiffness (``equilibrium``) -> sweeps through folds (``continuation``, on the
+generic engine ``arclength``) ->
 the published study (``study``).
 """
 
@@ -14,6 +15,7 @@ from .continuation import (
     BranchSet,
     ContinuationSettings,
     LocalBoundaries,
+    Status,
     locate_boundaries,
     sweep_protrusion,
     trace_branches,
@@ -43,7 +45,7 @@ from .slider import (
 __all__ = [
     "Boundary", "Branch", "BranchSet", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
     "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion", "Region",
-    "Slider", "SliderFormatError", "SolverSettings", "interface_pressures", "interface_table", "load_slider",
+    "Slider", "SliderFormatError", "SolverSettings", "Status", "interface_pressures", "interface_table", "load_slider",
     "locate_boundaries", "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure",
     "sweep_protrusion",
     "save_cml", "trace_branches",

@@ -1,23 +1,14 @@
-"""Pseudo-arclength continuation of equilibria in the protrusion TP, through folds.
+"""Pseudo-arclength continuation of slider equilibria in the protrusion TP, through folds.
 
 Near lubricant contact the equilibria of a TFC slider are multi-valued in TP: the branch
 folds back (a turning point, where det K changes sign and the slider jumps).  Natural
-continuation in TP stops or jumps there; pseudo-arclength continuation follows the branch
-in the scaled coordinates u = (h_te, L pitch, B roll, TP) / 10 nm, using
-
-* the tangent t: the null vector of the reduced Jacobian dG/du (3 x 4), obtained from the
-  same bordered factorization the Newton corrector uses (pressure eliminated),
-* a predictor u + ds t (and the matching pressure change),
-* a corrector: Newton on [R = 0, G = 0, t . (u - u_pred) = 0],
-
-with step-size control on the corrector's iteration count and the tangent's turn.  Every
-change of stability between two points is then located by bisection/regula falsi along
-the predictor line on det K (folds) or on the smallest real part of K's eigenvalues (an
-eigenvalue crossing without a fold).
-
-The engine (:func:`continue_branch`) is generic over a small problem interface, so the
-same code is tested on a one-degree-of-freedom model whose folds are known in closed form
-and used on the slider (:func:`sweep_protrusion`).
+continuation in TP stops or jumps there; the generic engine of :mod:`physics.arclength`
+follows the branch in the scaled coordinates u = (h_te, L pitch, B roll, TP) / 10 nm.
+This module is the slider's side of its contract (:class:`_SliderProblem`: the tangent
+from the same bordered factorization the Newton corrector uses, pressure eliminated) and
+the drivers: :func:`sweep_protrusion` (one branch), :func:`trace_branches` (a design's
+flying branch through its fold and the contact branch it jumps to) and
+:func:`locate_boundaries` (the onset and end near guesses).
 """
 
 from __future__ import annotations
@@ -26,10 +17,10 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from .arclength import Boundary, ContinuationSettings, Status, continue_branch, first_loss
 from .equilibrium import (
     NM,
     Equilibrium,
@@ -44,23 +35,8 @@ from .equilibrium import (
     solve_equilibrium,
 )
 
-
-@dataclass
-class Boundary:
-    """A change of stability along a branch, located to ``tol`` in the parameter.
-
-    ``index``: it lies between ``points[index - 1]`` and ``points[index]``.  ``kind`` is
-    ``"fold"`` (a turning point in TP, where det K changes sign and the slider jumps) or
-    ``"eigenvalue crossing"`` (stability changes while the branch goes on in the same TP
-    direction, e.g. a roll mode losing stiffness)."""
-
-    tp_nm: float
-    min_spacing_nm: float
-    kind: str
-    index: int
-    stable_before: bool
-    stable_after: bool
-    point: Any = field(default=None, repr=False)
+__all__ = ["Boundary", "Branch", "BranchSet", "ContinuationSettings", "LocalBoundaries", "Status",
+           "first_loss", "jump_to_contact", "locate_boundaries", "sweep_protrusion", "trace_branches"]
 
 
 @dataclass
@@ -69,7 +45,9 @@ class Branch:
 
     ``converged``: every point converged and the branch ended cleanly, either at the end of
     the range (``reached_end``) or by turning back out of it through its start (after a
-    fold); ``message`` says which, or where and why the continuation failed."""
+    fold), or after the stability changes asked for; ``status`` says which
+    (:class:`physics.arclength.Status`), ``message`` where and why the continuation
+    stopped or failed."""
 
     points: list
     boundaries: list[Boundary]
@@ -78,13 +56,19 @@ class Branch:
     steps_rejected: int = 0
     newton_iterations: int = 0  # corrector iterations of the accepted points
     rejected_iterations: int = 0  # iterations spent on trial steps that were rejected
+    status: Status | None = None
 
     def _arr(self, name):
         return np.array([getattr(p, name) for p in self.points])
 
     @property
     def reached_end(self) -> bool:
-        return self.converged and self.message.startswith("reached")
+        return self.status is Status.REACHED_END
+
+    @property
+    def first_loss(self) -> Boundary | None:
+        """The first point where the branch loses stability (None: it does not)."""
+        return first_loss(self.boundaries)
 
     @property
     def tp_nm(self):
@@ -108,147 +92,6 @@ class Branch:
 
     def __len__(self):
         return len(self.points)
-
-
-# ---------------------------------------------------------------------------------------
-# generic engine
-
-
-@dataclass(frozen=True)
-class ContinuationSettings:
-    """Step control in scaled units (1 = 10 nm of spacing or TP for the slider)."""
-
-    ds: float = 0.05
-    ds_min: float = 1e-4
-    ds_max: float = 0.25
-    max_points: int = 2000
-    target_iterations: int = 4
-    max_turn_deg: float = 20.0
-    boundary_tol: float = 0.01  # parameter units of the problem (nm of TP for the slider)
-    max_corrector_iterations: int = 12
-
-
-def continue_branch(problem, state0, stop: float, settings: ContinuationSettings,
-                    progress: Callable | None = None, max_boundaries: int | None = None):
-    """Follow a branch of ``problem`` from ``state0`` until its parameter passes ``stop``.
-
-    ``problem`` provides: ``u(state)`` (scaled coordinates, last = parameter),
-    ``param(state)`` (user units), ``tangent(state, previous)`` (unit 4-vector),
-    ``correct(state, t, u_pred, ds)`` -> (state | None, iterations), ``stability(state)``
-    -> (stable, det, min_real_eig), and ``at_param(state, value)`` -> state | None (a
-    fixed-parameter solve near ``state``).  Returns (states, boundaries, ok, message,
-    rejected, (iterations, wasted)).
-    """
-    s = settings
-    p0 = problem.param(state0)
-    direction = 1.0 if stop >= p0 else -1.0
-    states = [state0]
-    boundaries: list[Boundary] = []
-    t = problem.tangent(state0, None)
-    if t[-1] * direction < 0:
-        t = -t
-    ds = s.ds
-    rejected = iterations = wasted = 0
-    span = abs(stop - p0)
-
-    def done(ok: bool, message: str):
-        return states, boundaries, ok, message, rejected, (iterations, wasted)
-
-    while True:
-        if len(states) >= s.max_points:
-            return done(False, f"stopped at the cap of {s.max_points} points")
-        cur = states[-1]
-        u_pred = problem.u(cur) + ds * t
-        new, its = problem.correct(cur, t, u_pred, ds)
-        t_new = None
-        if new is not None:
-            t_new = problem.tangent(new, t)
-            turn = math.degrees(math.acos(min(1.0, max(-1.0, float(t @ t_new)))))
-            if turn > s.max_turn_deg:
-                new = None
-        if new is None:
-            rejected += 1
-            wasted += its
-            ds *= 0.5
-            if ds < s.ds_min:
-                return done(False, f"continuation cannot proceed past {problem.describe(cur)}: the corrector "
-                                   f"fails even at the minimum step {s.ds_min:g}")
-            continue
-        st_a = problem.stability(cur)[0]
-        st_b = problem.stability(new)[0]
-        if st_a != st_b:
-            # a fold is a turning point in the parameter; a stability change without one is
-            # an eigenvalue crossing (e.g. a symmetry-breaking roll mode: det K changes
-            # sign, but the branch goes on through it)
-            kind = "fold" if np.sign(t[-1]) != np.sign(t_new[-1]) else "eigenvalue crossing"
-            boundaries.append(_locate(problem, cur, t, ds, kind, len(states), st_a, st_b, s))
-        states.append(new)
-        iterations += its
-        problem.release(cur)
-        t = t_new
-        if max_boundaries is not None and len(boundaries) >= max_boundaries:
-            return done(True, f"stopped after {len(boundaries)} stability change(s) at {problem.describe(new)}")
-        if progress is not None:
-            progress(min(1.0, abs(problem.param(new) - p0) / span) if span else 1.0)
-        pn = problem.param(new)
-        if (pn - stop) * direction >= 0:
-            # land exactly on the end value: back from the point that passed it (the nearest,
-            # and the one whose factorization the predictor can still use), else forward
-            # from the one before it
-            for near in (states[-1], states[-2]):
-                last = problem.at_param(near, stop)
-                if last is not None and problem.stability(last)[0] == problem.stability(near)[0]:
-                    states[-1] = last
-                    break
-            return done(True, "reached the end of the range")
-        if (pn - p0) * direction < -1e-9 * max(span, 1.0):
-            return done(True, f"the branch turned back and left the range at {problem.describe(new)}")
-        ds = float(np.clip(ds * (1.5 if its <= s.target_iterations - 1 else 1.0 if its <= s.target_iterations
-                                 else 0.6), s.ds_min, s.ds_max))
-
-
-def _locate(problem, base, t, ds, kind, index, st_a, st_b, s: ContinuationSettings) -> Boundary:
-    """Regula falsi (Illinois) along the predictor line from ``base`` on the smallest real
-    part of K's eigenvalues, which changes sign exactly where stability does."""
-    def test(state):
-        return problem.stability(state)[2]
-
-    def at(sigma):
-        st, _ = problem.correct(base, t, problem.u(base) + sigma * t, sigma)
-        return st
-
-    lo, hi = 0.0, ds
-    f_lo = test(base)
-    s_hi = at(hi)
-    f_hi = test(s_hi)
-    best = s_hi
-    p_lo, p_hi = problem.param(base), problem.param(s_hi)
-    side = 0
-    for _ in range(60):
-        if abs(p_hi - p_lo) < s.boundary_tol / 4 and hi - lo < 1e-3 * ds + 1e-9:
-            break
-        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
-        if not (lo < mid < hi) or abs(p_hi - p_lo) > 4 * s.boundary_tol and side:
-            mid = 0.5 * (lo + hi)  # fall back to bisection when the secant stalls
-        st = at(mid)
-        if st is None:
-            mid = 0.5 * (lo + hi)
-            st = at(mid)
-            if st is None:
-                break
-        f = test(st)
-        if np.sign(f) == np.sign(f_lo):
-            lo, f_lo, p_lo = mid, f, problem.param(st)
-            if side == -1:
-                f_hi *= 0.5
-            side = -1
-        else:
-            hi, f_hi, p_hi, best = mid, f, problem.param(st), st
-            if side == 1:
-                f_lo *= 0.5
-            side = 1
-    return Boundary(tp_nm=float(problem.param(best)), min_spacing_nm=float(problem.spacing(best)), kind=kind,
-                    index=index, stable_before=st_a, stable_after=st_b, point=problem.public(best))
 
 
 # ---------------------------------------------------------------------------------------
@@ -357,14 +200,15 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     eq0 = solve_equilibrium(slider, conditions, grid, protrusion_nm=t0, profile=profile, interface=interface,
                             start=start, settings=solver)
     if not eq0.converged:
-        return Branch([eq0], [], False, f"no equilibrium at the start TP = {t0} nm: {eq0.message}")
+        return Branch([eq0], [], False, f"no equilibrium at the start TP = {t0} nm: {eq0.message}",
+                      status=Status.NO_START)
     model = get_model(slider, conditions, grid, profile)
     extra = get_interface(model, interface)
     problem = _SliderProblem(model, conditions, extra, solver, settings.max_corrector_iterations)
     # re-solve the start on the continuation's own footing (keeps its factorization)
     first = problem.at_param((NewtonResult(eq0._p, eq0._v, True, 0, 0, ""), eq0), t0)
     if first is None:
-        return Branch([eq0], [], False, f"could not restart the equilibrium at TP = {t0} nm")
+        return Branch([eq0], [], False, f"could not restart the equilibrium at TP = {t0} nm", status=Status.NO_START)
 
     bar = None
     cb = progress if callable(progress) else None
@@ -378,11 +222,12 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
             _bar.refresh()
 
     try:
-        states, bounds, ok, msg, rej, its = continue_branch(problem, first, t1, settings, cb, max_boundaries)
+        res = continue_branch(problem, first, t1, settings, cb, max_boundaries)
     finally:
         if bar is not None:
             bar.close()
-    return Branch([st[1] for st in states], bounds, ok, msg, rej, its[0], its[1])
+    return Branch([st[1] for st in res.states], res.boundaries, res.ok, res.message, res.rejected,
+                  res.iterations, res.wasted_iterations, res.status)
 
 
 # ---------------------------------------------------------------------------------------
@@ -434,10 +279,9 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
     t0, t1 = tp_nm
     flying = sweep_protrusion(slider, (t0, t1), **kw)
     out = BranchSet(flying)
-    lost = [b for b in flying.boundaries if b.stable_before and not b.stable_after]
-    if not lost or interface is None:
+    if flying.first_loss is None or interface is None:
         return out
-    out.onset = lost[0]
+    out.onset = flying.first_loss
     tp_jump = out.onset.tp_nm + 0.02
     jump = jump_to_contact(slider, out.onset.point, tp_jump, interface, profile, conditions, grid)
     if jump is None:
@@ -447,8 +291,7 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
                 "to_min_spacing_nm": jump.min_spacing_nm}
     out.contact_up = sweep_protrusion(slider, (tp_jump, t1), start=jump, **kw)
     out.contact_down = sweep_protrusion(slider, (tp_jump, t0), start=jump, max_boundaries=1, **kw)
-    ends = [b for b in out.contact_down.boundaries if b.stable_before and not b.stable_after]
-    out.end = ends[0] if ends else None
+    out.end = out.contact_down.first_loss
     return out
 
 
@@ -521,8 +364,7 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
         br = sweep_protrusion(slider, (eq.protrusion_nm, stop), start=eq, settings=settings, max_boundaries=1, **kw)
         out.pieces[name] = br
         out.equilibria += len(br.points)
-        lost = [b for b in br.boundaries if b.stable_before and not b.stable_after]
-        return lost[0] if lost else None, br
+        return br.first_loss, br
 
     # -- onset: the stable flying state carried up to below the guess, then the branch ----
     base = solve_equilibrium(slider, conditions, grid, protrusion_nm=t_start, profile=profile, interface=interface)
