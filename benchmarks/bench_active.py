@@ -47,7 +47,7 @@ def main(argv=None) -> dict:
 
     import torch
 
-    from physics._io import atomic_write_text
+    from physics.files import atomic_write_text
 
     torch.set_num_threads(min(2, torch.get_num_threads()))
     t0 = time.perf_counter()
@@ -155,7 +155,7 @@ def plot(res: dict, path, title: str | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from physics._io import save_figure
+    from physics.files import save_figure
 
     fig, ax = plt.subplots(figsize=(6.6, 4.6))
     for key, style, color, label in (("uniform", "o-", "C0", "uniform (Sobol prefix)"),

@@ -59,8 +59,8 @@ def main(argv=None) -> dict:
 
     import torch
 
-    from physics._io import atomic_write_text
     from physics.dataset import DesignSpace, generate, read_dataset
+    from physics.files import atomic_write_text
     from surrogate import Surrogate
     from surrogate.active import ActiveSettings, run_active
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble

@@ -123,7 +123,7 @@ def _cmd_convert(args) -> int:
         slider = regions_slider_from_cml(src, args.run)
         if dst.suffix.lower() != ".json":
             raise ValueError(f"converting a CML slider writes JSON: give a .json destination, got {str(dst)!r}")
-        from ._io import atomic_write_text
+        from .files import atomic_write_text
 
         atomic_write_text(dst, json.dumps(slider.to_json_dict(), indent=2))
         print(f"wrote {dst}")

@@ -90,15 +90,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import (
+from .files import (
     FolderLockedError,
     atomic_target,
     atomic_write_text,
     folder_lock,
     json_loads_unique,
     remove_stale_temps,
-    run_parallel,
 )
+from .jobs import run_parallel
 
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
@@ -690,7 +690,7 @@ def _preflight(space: DesignSpace, designs: list[dict]):
 
 
 def _all_designs(space: DesignSpace, out: Path, extra: list[dict] | None = None) -> list[dict]:
-    designs = space.designs() + _extra_designs(space, out, extra)
+    designs = space.designs() + stored_extra_designs(space, out, extra)
     ids = [int(d["design_id"]) for d in designs]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -827,7 +827,7 @@ def design_key(space: DesignSpace, design: dict) -> tuple:
     return tuple(round(float(design[k]), 12) for k in space.varied)
 
 
-def _extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> list[dict]:
+def stored_extra_designs(space: DesignSpace, out: Path, new: list[dict] | None) -> list[dict]:
     """The extra designs stored in ``out/extra_designs.json``, with ``new`` ones appended
     (validated, numbered after every design so far, duplicates dropped)."""
     path = out / "extra_designs.json"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import save_figure
+from .files import save_figure
 from .reynolds import H_REF
 
 

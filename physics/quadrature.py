@@ -63,7 +63,7 @@ class SurfaceQuadrature:
         px, py = np.concatenate(pts_x), np.concatenate(pts_y)
         n_coarse = len(r[0])
         r.append(model.slider.recess(px[n_coarse:], py[n_coarse:]))  # sub-cells: their own recess
-        h0, c = model._spacing_coefficients(px, py, np.concatenate(r))
+        h0, c = model.spacing_coefficients(px, py, np.concatenate(r))
         return cls(px, py, np.concatenate(w), h0 * H_REF, c * H_REF)
 
     def spacing(self, v: np.ndarray) -> np.ndarray:

@@ -149,7 +149,7 @@ class ReynoldsModel:
         self.pieces = pc
         self.pc_seg = pc.segment
         self.pc_delta = delta[pc.segment] * pc.fraction
-        self.pc_h0, self.pc_c = self._spacing_coefficients(pc.x_m, pc.y_m, pc.recess_m)
+        self.pc_h0, self.pc_c = self.spacing_coefficients(pc.x_m, pc.y_m, pc.recess_m)
         su, sv = c.velocity_field(pc.x_m, pc.y_m, L, B)  # local disk velocity (rotating disk)
         self.pc_lam = self.lam_scale * np.where(hor[pc.segment], su, sv)
 
@@ -185,7 +185,7 @@ class ReynoldsModel:
         node_rec = np.full(nx * ny, np.inf)
         np.minimum.at(node_rec, seg_a, pc.recess_m[:self.n_seg])
         np.minimum.at(node_rec, seg_b, pc.recess_m[self._pc_last])
-        self.node_h0, self.node_c = self._spacing_coefficients(XN.ravel(), YN.ravel(), node_rec)
+        self.node_h0, self.node_c = self.spacing_coefficients(XN.ravel(), YN.ravel(), node_rec)
 
         self._build_pattern()
         self._build_shear(XC, YC, DX, DY)
@@ -267,7 +267,7 @@ class ReynoldsModel:
         abt[2, :-1] = ab[0, 1:]
         return Pc, solve_banded((1, 1), abt, rhs_adjoint)
 
-    def _spacing_coefficients(self, x, y, recess):
+    def spacing_coefficients(self, x, y, recess):
         """Spacing h = h0 + c @ v (v = h_te, theta, phi, TP) at points, in H_REF units."""
         L, B = self.L, self.B
         prot = np.zeros_like(x) if self.protrusion is None else self.protrusion(x, y)

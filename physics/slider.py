@@ -91,7 +91,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import DuplicateKeyError, json_loads_unique
+from .files import DuplicateKeyError, json_loads_unique
 from .slip import check_model
 
 GF = 9.80665e-3  # newtons per gram-force

@@ -24,10 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_write_text, run_parallel, save_figure
 from .continuation import trace_branches
 from .equilibrium import NM
+from .files import atomic_write_text, save_figure
 from .interface import InterfaceParams, interface_pressures
+from .jobs import run_parallel
 from .slider import load_slider
 
 CASES = {

@@ -80,8 +80,8 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
     """Active learning over ``space`` (a design-space file or ``DesignSpace``) in ``out``:
     ``out/dataset`` (the growing dataset), ``out/round_K`` (the surrogate trained in round
     K), ``out/active.json`` (the log).  Returns the log's summary."""
-    from physics._io import atomic_write_text
     from physics.dataset import DesignSpace, generate
+    from physics.files import atomic_write_text
 
     settings = settings or ActiveSettings()
     if not isinstance(space, DesignSpace):
@@ -139,7 +139,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
 
 def _ids_of(space, data: Path, props: list[dict]) -> list[int]:
     """Design ids (in the dataset at ``data``) of the proposed designs."""
-    from physics.dataset import _extra_designs, design_key
+    from physics.dataset import design_key, stored_extra_designs
 
-    index = {design_key(space, d): d["design_id"] for d in space.designs() + _extra_designs(space, data, None)}
+    index = {design_key(space, d): d["design_id"] for d in space.designs() + stored_extra_designs(space, data, None)}
     return [index[design_key(space, p)] for p in props]

@@ -72,7 +72,7 @@ def design_curves(ax, curves: dict, bnd: dict, j: int, verified: dict | None = N
 
 def curves_figure(path, curves, bnd, j, title, verified=None, solver_branches=None) -> str:
     """One design's :func:`design_curves` as a PNG (written atomically)."""
-    from physics._io import save_figure
+    from physics.files import save_figure
 
     plt = _pyplot()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -92,7 +92,7 @@ def stability_map(path, table: dict, x: str, y: str, color: str = "predicted_ons
     crossed, designs outside the training domain (``table["in_domain"]``) grey, the
     threshold's contour drawn where the designs allow one; ``domain`` ({name: (lo, hi)},
     :attr:`Surrogate.domain`) outlines the training ranges."""
-    from physics._io import save_figure
+    from physics.files import save_figure
 
     plt = _pyplot()
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -115,7 +115,7 @@ class Surrogate:
         normalization, metadata and each member's hyperparameters, plain JSON)."""
         if not self.members:
             raise ValueError("only a surrogate built from SurrogateMLP members can be saved")
-        from physics._io import atomic_write_text
+        from physics.files import atomic_write_text
 
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)

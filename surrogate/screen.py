@@ -198,7 +198,7 @@ def write_screen(result: Screen, out_dir, model=None, x: str | None = None, y: s
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
-    from physics._io import atomic_target, atomic_write_text
+    from physics.files import atomic_target, atomic_write_text
     from surrogate.plots import curves_figure, stability_map
 
     out = Path(out_dir)

@@ -44,7 +44,7 @@ class ModelFileError(ValueError):
 # -- writing -------------------------------------------------------------------------------
 def save_member(member: SurrogateMLP, path) -> None:
     """The member's state dict as ``path`` (.npz, written atomically)."""
-    from physics._io import atomic_target
+    from physics.files import atomic_target
 
     arrays = {k: v.detach().cpu().numpy() for k, v in member.state_dict().items()}
     with atomic_target(path) as tmp, open(tmp, "wb") as f:

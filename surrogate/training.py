@@ -20,7 +20,7 @@ import torch
 from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.cli import LightningCLI
 
-from physics._io import atomic_write_text
+from physics.files import atomic_write_text
 from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure

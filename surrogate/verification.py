@@ -122,8 +122,9 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     ``flagged`` verdict with its ``reason``, and the solver cost (``solver_equilibria``,
     ``solver_seconds``).
     """
-    from physics._io import atomic_write_text, run_parallel
     from physics.dataset import DesignSpace, verify_design
+    from physics.files import atomic_write_text
+    from physics.jobs import run_parallel
 
     if space is None:
         space = solver_space(model)

@@ -19,8 +19,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from physics import _io
 from physics import dataset as ds
+from physics import files
 from physics.dataset import DatasetError, DatasetLockedError, DesignSpace, GenerationError, generate, read_dataset
 
 SPACE = {"name": "faults", "parameters": {"tp_nm": [0.0, 6.0], "lube_nm": [0.8, 1.2], "steepness": 1.0},
@@ -159,12 +159,12 @@ def test_temporary_names_are_unique_per_writer(tmp_path):
     """Two writers of one file never share a temporary file: each publishes its own bytes,
     and one that fails removes only its own."""
     target = tmp_path / "points.parquet"
-    with _io.atomic_target(target) as a, _io.atomic_target(target) as b:
+    with files.atomic_target(target) as a, files.atomic_target(target) as b:
         assert a != b and a.parent == b.parent == tmp_path and str(os.getpid()) in a.name
-        assert _io.TEMP_NAME.match(a.name) and _io.TEMP_NAME.match(b.name)
+        assert files.TEMP_NAME.match(a.name) and files.TEMP_NAME.match(b.name)
         a.write_bytes(b"A")
         with pytest.raises(OSError):
-            with _io.atomic_target(target) as c:
+            with files.atomic_target(target) as c:
                 c.write_bytes(b"C")
                 raise OSError(errno.ENOSPC, "No space left on device")
         b.write_bytes(b"B")
@@ -172,7 +172,7 @@ def test_temporary_names_are_unique_per_writer(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["points.parquet"]
     stale = tmp_path / f".points.{os.getpid() + 1}.{'0' * 32}.tmp.parquet"
     stale.write_bytes(b"half")  # a dead writer's
-    assert _io.remove_stale_temps(tmp_path) == [stale] and target.exists()
+    assert files.remove_stale_temps(tmp_path) == [stale] and target.exists()
 
 
 def _truncate(path: Path) -> None:
@@ -310,13 +310,13 @@ def test_stale_merged_table_is_rebuilt(tmp_path, fake):
 # a generation that takes its time, in another process (forked workers find slow_trace in __main__)
 SLOW_RUN = """
 import sys, time
-from physics import _io, dataset as ds
+from physics import dataset as ds, jobs
 
 def slow_trace(space_dict, design):
     time.sleep(300)
 
 ds.trace_design = slow_trace
-_io._USE_PDEATHSIG = sys.argv[3] == "1"
+jobs._USE_PDEATHSIG = sys.argv[3] == "1"
 ds.generate(ds.DesignSpace.load(sys.argv[1]), sys.argv[2], workers=2, progress=False)
 """
 
