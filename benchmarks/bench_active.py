@@ -17,7 +17,7 @@ Uniform is trained at 6, 12, 18 and 24 sweeps, active from 6 in steps of 3 up to
 choices of the held-out designs (``--seeds``), curves averaged (the target: the uniform
 sampler's final error with at most half its sweeps).
 
-Writes ``docs/active/active_vs_uniform.json`` and ``.png`` (the figure in the README).
+Writes ``docs/active/active_vs_uniform.json`` and ``.png`` (the figure in docs/screening.md).
 """
 
 from __future__ import annotations

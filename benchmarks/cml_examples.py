@@ -1,4 +1,4 @@
-"""Fly the CML Air example sliders and print a README table (issue 6).
+"""Fly the CML Air example sliders and print the table of docs/solver.md (issue 6).
 
     HDI_CML_EXAMPLES=/path/to/cml-examples python benchmarks/cml_examples.py
 

@@ -56,8 +56,8 @@ def forces(slider, grid, v):
     if not pr.converged:
         raise RuntimeError(f"pressure solve did not converge at {v}: {pr.message}")
     T, L, B = slider.thickness_m, slider.length_m, slider.width_m
-    return np.array([pr.lift_n, (pr.pitch_torque_nm - T * pr.shear_n[0]) / L,
-                     (pr.roll_torque_nm - T * pr.shear_n[1]) / B])
+    return np.array([pr.lift_n, (pr.pitch_torque_n_m - T * pr.shear_n[0]) / L,
+                     (pr.roll_torque_n_m - T * pr.shear_n[1]) / B])
 
 
 def stiffness_variants(slider, grid, v0, hm_ref: float) -> dict:

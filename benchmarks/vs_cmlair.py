@@ -529,8 +529,8 @@ def common_attitude(slider, nx: int, ny: int, ref: dict):
                                 grid=physics.GridSettings(nx=nx, ny=ny))
     c = slider.conditions
     T = slider.thickness_m
-    pitch = pr.pitch_torque_nm - T * pr.shear_n[0] + c.pitch_static_torque_nm
-    roll = pr.roll_torque_nm - T * pr.shear_n[1] + c.roll_static_torque_nm
+    pitch = pr.pitch_torque_n_m - T * pr.shear_n[0] + c.pitch_static_torque_n_m
+    roll = pr.roll_torque_n_m - T * pr.shear_n[1] + c.roll_static_torque_n_m
     imb = {"converged": bool(pr.converged), "lift_minus_load_pct": 100 * (pr.lift_n - c.load_n) / c.load_n,
            "net_pitch_torque_unm": pitch * 1e6, "net_roll_torque_unm": roll * 1e6,
            "shear_x_g": pr.shear_n[0] / (CML_G * 1e-3)}

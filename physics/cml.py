@@ -414,8 +414,8 @@ class CMLRun:
             return Conditions(
                 speed_m_s=self.disk_speed_m_s, skew_deg=-skew if skew else 0.0, ambient_pressure_pa=p0,
                 mean_free_path_m=lam, viscosity_pa_s=mu, load_n=self.load_kg * 1e3 * GF,
-                pitch_static_torque_nm=self.pitch_torque_unm * 1e-6,
-                roll_static_torque_nm=self.roll_torque_unm * 1e-6, slip=self.slip_model(),
+                pitch_static_torque_n_m=self.pitch_torque_unm * 1e-6,
+                roll_static_torque_n_m=self.roll_torque_unm * 1e-6, slip=self.slip_model(),
                 disk_radius_m=radius, imf_a_j=(self.ahc_j or 0.0) if self.use_imf == 1 else 0.0,
                 imf_b_jm6=(self.bhc_jm6 or 0.0) if self.use_imf == 1 else 0.0)
         except NotImplementedError:
@@ -1460,8 +1460,8 @@ def save_cml(slider: Slider, directory) -> Path:
         rpms=(c.speed_m_s * 60 / (2 * math.pi * radius),),
         p0_pa=c.ambient_pressure_pa, mean_free_path_m=c.mean_free_path_m, viscosity_pa_s=c.viscosity_pa_s,
         load_kg=c.load_gf / 1e3, pivot_offset_x_m=slider.pivot_m[0] - L / 2,
-        pivot_offset_y_m=slider.pivot_m[1] - W / 2, pitch_torque_unm=c.pitch_static_torque_nm * 1e6,
-        roll_torque_unm=c.roll_static_torque_nm * 1e6, iqpo=slip, standard_air=False,
+        pivot_offset_y_m=slider.pivot_m[1] - W / 2, pitch_torque_unm=c.pitch_static_torque_n_m * 1e6,
+        roll_torque_unm=c.roll_static_torque_n_m * 1e6, iqpo=slip, standard_air=False,
         use_imf=int(bool(c.imf_a_j or c.imf_b_jm6)), ahc_j=c.imf_a_j, bhc_jm6=c.imf_b_jm6)
     write_rail(rail, directory / "rail.dat")
     write_run(run, directory / "run.dat")

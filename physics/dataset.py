@@ -291,11 +291,7 @@ class DesignSpace:
         fixed = {k: float(v) for k, v in self.parameters.items() if not isinstance(v, (list, tuple))}
         names = self.varied
         if names:
-            if self.sampler == "sobol":
-                eng = qmc.Sobol(len(names), scramble=True, seed=self.seed)
-                u = eng.random(self.samples)
-            else:
-                u = qmc.LatinHypercube(len(names), seed=self.seed).random(self.samples)
+            u = sample_unit_cube(self.sampler, len(names), self.samples, self.seed)
             lo = np.array([self.parameters[k][0] for k in names], float)
             hi = np.array([self.parameters[k][1] for k in names], float)
             x = qmc.scale(u, lo, hi)
@@ -303,6 +299,22 @@ class DesignSpace:
             x = np.zeros((1, 0))
         return [{"design_id": i, **fixed, **{k: float(x[i, j]) for j, k in enumerate(names)}}
                 for i in range(len(x))]
+
+
+def sample_unit_cube(sampler: str, dims: int, n: int, seed) -> np.ndarray:
+    """``n`` points (n, dims) in [0, 1)^dims: a scrambled Sobol sequence (``"sobol"``) or a
+    Latin hypercube (``"lhs"``), reproducible from ``seed`` (scipy.stats.qmc)."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    if sampler == "sobol":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # balance warning for n not a power of 2
+            return qmc.Sobol(dims, scramble=True, seed=seed).random(n)
+    if sampler == "lhs":
+        return qmc.LatinHypercube(dims, seed=seed).random(n)
+    raise ValueError(f"sampler must be 'sobol' or 'lhs', got {sampler!r}")
 
 
 _MAX_FLOW_DEPTH = 100

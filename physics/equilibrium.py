@@ -57,8 +57,8 @@ class PressureField:
 @dataclass
 class PressureResult(PressureField):
     lift_n: float = math.nan
-    pitch_torque_nm: float = math.nan
-    roll_torque_nm: float = math.nan
+    pitch_torque_n_m: float = math.nan
+    roll_torque_n_m: float = math.nan
     shear_n: tuple[float, float] = (math.nan, math.nan)
     converged: bool = False
     iterations: int = 0
@@ -131,8 +131,8 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
     G[1] += -T * sh[0] / scale[1]
     G[2] += -T * sh[1] / scale[2]
     G[0] -= conditions.load_n / scale[0]
-    G[1] += conditions.pitch_static_torque_nm / scale[1]
-    G[2] += conditions.roll_static_torque_nm / scale[2]
+    G[1] += conditions.pitch_static_torque_n_m / scale[1]
+    G[2] += conditions.roll_static_torque_n_m / scale[2]
     G_P = G_v = None
     if ev.R_P is not None:
         G_P = ev.W_P.copy()
@@ -154,20 +154,23 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
     return _Balance(G, G_P, G_v, sh, info)
 
 
+def _derived(model: ReynoldsModel, key, build):
+    """``model.derived[key]``, built by ``build()`` the first time."""
+    if key not in model.derived:
+        model.derived[key] = build()
+    return model.derived[key]
+
+
 def _surface_quadrature(model: ReynoldsModel) -> SurfaceQuadrature:
-    """The model's (cached) :class:`SurfaceQuadrature`, shared by its surface forces."""
-    if "_surface_quadrature" not in model.__dict__:
-        model._surface_quadrature = SurfaceQuadrature.build(model)
-    return model._surface_quadrature
+    """The model's :class:`SurfaceQuadrature`, shared by its surface forces."""
+    return _derived(model, "surface quadrature", lambda: SurfaceQuadrature.build(model))
 
 
 def _intermolecular(model: ReynoldsModel, conditions):
-    """The (cached on the model) :class:`IntermolecularForces` of ``conditions``."""
+    """The model's :class:`IntermolecularForces` for ``conditions``."""
     key = (conditions.imf_a_j, conditions.imf_b_jm6)
-    cache = model.__dict__.setdefault("_imf_cache", {})
-    if key not in cache:
-        cache[key] = IntermolecularForces(model, *key, quadrature=_surface_quadrature(model))
-    return cache[key]
+    return _derived(model, ("intermolecular", key),
+                    lambda: IntermolecularForces(model, *key, quadrature=_surface_quadrature(model)))
 
 
 def body_spacing(model: ReynoldsModel, v) -> float:
@@ -343,8 +346,8 @@ def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
     return PressureResult(
         fld.x_m, fld.y_m, fld.p_pa, fld.spacing_m,
         lift_n=float(ev.W[0] * pa * L * B),
-        pitch_torque_nm=float(ev.W[1] * pa * L * L * B),
-        roll_torque_nm=float(ev.W[2] * pa * L * B * B),
+        pitch_torque_n_m=float(ev.W[1] * pa * L * L * B),
+        roll_torque_n_m=float(ev.W[2] * pa * L * B * B),
         shear_n=(float(sh[0]), float(sh[1])),
         converged=res.converged, iterations=res.iterations,
         factorizations=res.factorizations, message=res.message)
@@ -539,8 +542,8 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
     torques = {"air_bearing_pitch": float(ev.W[1] * pa * L * L * B),
                "air_bearing_roll": float(ev.W[2] * pa * L * B * B),
                "air_shear_pitch": float(-T * sh[0]), "air_shear_roll": float(-T * sh[1]),
-               "static_pitch": conditions.pitch_static_torque_nm,
-               "static_roll": conditions.roll_static_torque_nm}
+               "static_pitch": conditions.pitch_static_torque_n_m,
+               "static_roll": conditions.roll_static_torque_n_m}
     for k, val in bal.extra.items():
         (torques if k.endswith(("_pitch", "_roll")) else forces)[k] = float(val)
     forces["net_vertical"] = float(bal.G[0] * pa * L * B)
@@ -565,10 +568,8 @@ def get_interface(model: ReynoldsModel, params):
     """Cached :class:`InterfaceForces` for a model and interface parameters (or None)."""
     if params is None:
         return None
-    cache = model.__dict__.setdefault("_interface_cache", {})
-    if params not in cache:
-        cache[params] = InterfaceForces(model, params, quadrature=_surface_quadrature(model))
-    return cache[params]
+    return _derived(model, ("interface", params),
+                    lambda: InterfaceForces(model, params, quadrature=_surface_quadrature(model)))
 
 
 def _tangent_predict(model, p, v, tp_new, conditions, extra):

@@ -118,6 +118,9 @@ class ReynoldsModel:
         self.D0 = SQRT_PI / 2 * H_REF / c.mean_free_path_m
         self.slip = c.slip
         self.protrusion = protrusion
+        # objects built from this model on demand and kept with it (the surface quadrature,
+        # interface and intermolecular force tables: physics.equilibrium)
+        self.derived: dict = {}
 
         x, y = self.x, self.y
         dx, dy = np.diff(x), np.diff(y)

@@ -191,7 +191,7 @@ PHYSICAL_RANGES: dict[str, PhysicalRange] = {
     "viscosity": PhysicalRange("viscosity", "positive", 1e-7, 1e-3, 1.8e-5, "air viscosity"),
     # Conditions.load_n (0.01 .. 100 gf), JSON load_gf, CML f0 (kg-force)
     "load": PhysicalRange("force", "positive", 0.01 * GF, 100 * GF, 2 * GF, "suspension load"),
-    # Conditions.pitch/roll_static_torque_nm, JSON *_static_torque_uNm, CML xfs/yfs (µN m)
+    # Conditions.pitch/roll_static_torque_n_m, JSON *_static_torque_uNm, CML xfs/yfs (µN m)
     "static_torque": PhysicalRange("torque", "signed", 0.0, 1e-3, 1e-6, "static torque"),
     # Conditions.disk_radius_m, JSON disk_radius_mm, CML radii
     "disk_radius": PhysicalRange("length", "positive", 1e-4, 1e4, 0.03, "disk radius"),
@@ -404,8 +404,8 @@ class Conditions:
     mean_free_path_m: float = 63.5e-9
     viscosity_pa_s: float = 1.806e-5
     load_n: float = 2.0 * GF
-    pitch_static_torque_nm: float = 0.0
-    roll_static_torque_nm: float = 0.0
+    pitch_static_torque_n_m: float = 0.0
+    roll_static_torque_n_m: float = 0.0
     slip: str = "fk"
     disk_radius_m: float | None = None
     shear_mean_free_path: str = "local"
@@ -421,8 +421,8 @@ class Conditions:
         check_range("mean_free_path_m", self.mean_free_path_m, "mean_free_path")
         check_range("viscosity_pa_s", self.viscosity_pa_s, "viscosity")
         check_range("load_n", self.load_n, "load")
-        check_range("pitch_static_torque_nm", self.pitch_static_torque_nm, "static_torque")
-        check_range("roll_static_torque_nm", self.roll_static_torque_nm, "static_torque")
+        check_range("pitch_static_torque_n_m", self.pitch_static_torque_n_m, "static_torque")
+        check_range("roll_static_torque_n_m", self.roll_static_torque_n_m, "static_torque")
         if not isinstance(self.slip, str):
             raise ValueError(f"slip must be a string, got {self.slip!r}")
         check_model(self.slip)
@@ -678,8 +678,8 @@ class Slider:
                 "mean_free_path_nm": c.mean_free_path_m * 1e9,
                 "viscosity_pa_s": c.viscosity_pa_s,
                 "load_gf": c.load_gf,
-                "pitch_static_torque_uNm": c.pitch_static_torque_nm * 1e6,
-                "roll_static_torque_uNm": c.roll_static_torque_nm * 1e6,
+                "pitch_static_torque_uNm": c.pitch_static_torque_n_m * 1e6,
+                "roll_static_torque_uNm": c.roll_static_torque_n_m * 1e6,
                 "slip": c.slip,
                 **({"disk_radius_mm": c.disk_radius_m * 1e3} if c.disk_radius_m is not None else {}),
                 **({"shear_mean_free_path": c.shear_mean_free_path} if c.shear_mean_free_path != "local" else {}),
@@ -880,8 +880,8 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
             mean_free_path_m=num("mean_free_path_nm", defaults.mean_free_path_m / nm, "mean_free_path", "nm") * nm,
             viscosity_pa_s=num("viscosity_pa_s", defaults.viscosity_pa_s, "viscosity"),
             load_n=num("load_gf", defaults.load_gf, "load", "gf") * GF,
-            pitch_static_torque_nm=num("pitch_static_torque_uNm", 0.0, "static_torque", "µN m") * 1e-6,
-            roll_static_torque_nm=num("roll_static_torque_uNm", 0.0, "static_torque", "µN m") * 1e-6,
+            pitch_static_torque_n_m=num("pitch_static_torque_uNm", 0.0, "static_torque", "µN m") * 1e-6,
+            roll_static_torque_n_m=num("roll_static_torque_uNm", 0.0, "static_torque", "µN m") * 1e-6,
             slip=rd.get(op, "slip", "operating", kind=str, required=False, default="fk"),
             disk_radius_m=(None if "disk_radius_mm" not in op
                            else num("disk_radius_mm", None, "disk_radius", "mm") * mm),

@@ -604,10 +604,9 @@ def _pin_spec(at, knots, which, stationary, boundary):
             "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
 
 
-# The end pins act over a short stretch only (the network's error there is local: with the
-# bump reaching the next knot, 0.5, the shipped surrogate's d* MAE rose 0.039 -> 0.048 nm;
-# with 0.05 or 0.1 it is 0.039 (widths 0.02 - 0.2 tried), and 0.1 keeps TP(s) monotone at
-# the top where the raw curve misses the top by ~1 nm (0.05 made a duplicate state there)
+# The end pins act over a short stretch of the branch coordinate only: the network's error
+# at the ends is local, and the width keeps TP(s) monotone at the top, where the raw curve
+# can miss the end value by ~1 nm.
 _END_PIN_WIDTH = 0.1
 _PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],

@@ -56,6 +56,8 @@ def sample_designs(ranges: dict, n: int, sampler: str = "sobol", seed: int = 0) 
     per parameter).  Returns {name: array (N,)}."""
     from scipy.stats import qmc
 
+    from physics.dataset import sample_unit_cube
+
     names = list(ranges)
     if not names:
         raise ValueError("no design parameters to sample")
@@ -70,17 +72,9 @@ def sample_designs(ranges: dict, n: int, sampler: str = "sobol", seed: int = 0) 
         axes = [np.linspace(a, b, m) for a, b in zip(lo, hi)]
         mesh = np.meshgrid(*axes, indexing="ij")
         return {k: g.reshape(-1) for k, g in zip(names, mesh)}
-    if sampler == "sobol":
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # balance warning for n not a power of 2
-            u = qmc.Sobol(len(names), scramble=True, seed=seed).random(n)
-    elif sampler == "lhs":
-        u = qmc.LatinHypercube(len(names), seed=seed).random(n)
-    else:
+    if sampler not in ("sobol", "lhs"):
         raise ValueError(f"sampler must be 'sobol', 'lhs' or 'grid', got {sampler!r}")
-    x = qmc.scale(u, lo, hi)
+    x = qmc.scale(sample_unit_cube(sampler, len(names), n, seed), lo, hi)
     return {k: x[:, i] for i, k in enumerate(names)}
 
 

@@ -351,7 +351,7 @@ def test_crlf_and_latin1_micro_sign(tmp_path):
     run.write_bytes(data)
     s, r, u = read_cml(rail, run)
     assert r.length_m == 1e-3 and r.poi_y_m == (0.25 * MM,) * 4
-    assert u.pitch_torque_unm == 0.32 and s.conditions.pitch_static_torque_nm == pytest.approx(0.32e-6)
+    assert u.pitch_torque_unm == 0.32 and s.conditions.pitch_static_torque_n_m == pytest.approx(0.32e-6)
     assert u.standard_air is True and u.additional == (("output_shear", 0.0), ("use_imf", 0.0),
                                                        ("use_standard_air", 1.0))
 
@@ -532,7 +532,7 @@ def test_run_dat_to_conditions(tmp_path):
     assert (u_te, v_te) == pytest.approx((28.144, -3.155), abs=1e-3)  # doc §6.2
     assert c.load_gf == pytest.approx(0.8) and c.load_n == pytest.approx(0.8 * GF)
     assert s.pivot_m == pytest.approx((0.425e-3 + 63e-6, 0.35e-3))
-    assert c.pitch_static_torque_nm == pytest.approx(0.32e-6) and c.roll_static_torque_nm == 0
+    assert c.pitch_static_torque_n_m == pytest.approx(0.32e-6) and c.roll_static_torque_n_m == 0
     assert s.transducer_m == (0.85e-3, 0.35e-3)  # POI 1 (0.9, 0.25) mm is off this slider: the TE centre
     assert run.first_case() == (0.027, 5.5, 1e4, 0.0) and run.solver_grid == (209, 209)
     assert (run.suspension_pitch_rad, run.use_stiffness, run.pitch_stiffness_nm_rad) == (0.0, 0, 1.745e-5)
@@ -616,8 +616,8 @@ def test_json_to_cml_to_json_round_trip(tmp_path):
         va, vb = getattr(a.conditions, f.name), getattr(b.conditions, f.name)
         assert vb == (va if isinstance(va, str) else pytest.approx(va, rel=1e-12, abs=1e-300)), f.name
     # a skewed, torqued, first-order variant keeps its conditions too (skew sign included)
-    c = Conditions(speed_m_s=9.0, skew_deg=-12.0, load_n=3 * GF, pitch_static_torque_nm=0.3e-6,
-                   roll_static_torque_nm=-0.1e-6, slip="first_order", mean_free_path_m=60e-9, imf_a_j=1e-19,
+    c = Conditions(speed_m_s=9.0, skew_deg=-12.0, load_n=3 * GF, pitch_static_torque_n_m=0.3e-6,
+                   roll_static_torque_n_m=-0.1e-6, slip="first_order", mean_free_path_m=60e-9, imf_a_j=1e-19,
                    imf_b_jm6=1e-76)
     v = slider_from_cml(save_cml(a.replace(conditions=c, pivot_m=(0.4e-3, 0.36e-3)), tmp_path / "v"))
     for f in dataclasses.fields(Conditions):

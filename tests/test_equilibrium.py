@@ -25,8 +25,8 @@ def balance_from_pressure(slider, h_te_nm, pitch_urad, roll_urad, start=None, **
     r = physics.solve_pressure(slider, h_te_nm, pitch_urad, roll_urad, start=start, **kw)
     assert r.converged
     T = slider.thickness_m
-    return np.array([r.lift_n, (r.pitch_torque_nm - T * r.shear_n[0]) / slider.length_m,
-                     (r.roll_torque_nm - T * r.shear_n[1]) / slider.width_m]), r
+    return np.array([r.lift_n, (r.pitch_torque_n_m - T * r.shear_n[0]) / slider.length_m,
+                     (r.roll_torque_n_m - T * r.shear_n[1]) / slider.width_m]), r
 
 
 def test_cold_start_converges_within_budget(eq0):
@@ -108,7 +108,7 @@ def test_more_load_flies_lower():
 
 
 def test_static_pitch_torque_raises_pitch(eq0):
-    cond = dataclasses.replace(FEMTO.conditions, pitch_static_torque_nm=0.5e-6, roll_static_torque_nm=0.05e-6)
+    cond = dataclasses.replace(FEMTO.conditions, pitch_static_torque_n_m=0.5e-6, roll_static_torque_n_m=0.05e-6)
     eq = physics.solve_equilibrium(FEMTO, cond)
     assert eq.converged and eq.pitch_urad > eq0.pitch_urad
     # a positive roll torque rolls the slider toward positive roll (y = B side down)
