@@ -26,6 +26,7 @@ from .equilibrium import (
     PressureField,
     PressureResult,
     SolverSettings,
+    SolverState,
     solve_equilibrium,
     solve_pressure,
 )
@@ -45,7 +46,8 @@ from .slider import (
 __all__ = [
     "Boundary", "Branch", "BranchSet", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
     "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion", "Region",
-    "Slider", "SliderFormatError", "SolverSettings", "Status", "interface_pressures", "interface_table", "load_slider",
+    "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status", "interface_pressures", "interface_table",
+    "load_slider",
     "locate_boundaries", "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure",
     "sweep_protrusion",
     "save_cml", "trace_branches",

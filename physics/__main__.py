@@ -57,7 +57,7 @@ def _cmd_solve(args) -> int:
     if args.plot:
         from .plots import plot_equilibrium
 
-        paths = plot_equilibrium(eq, Path(args.plot), title=slider.name)
+        paths = plot_equilibrium(eq, slider, Path(args.plot), title=slider.name)
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr if args.json else sys.stdout)
     return 0 if eq.converged else 1
 

@@ -13,7 +13,6 @@ flying branch through its fold and the contact branch it jumps to) and
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -206,7 +205,8 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     extra = get_interface(model, interface)
     problem = _SliderProblem(model, conditions, extra, solver, settings.max_corrector_iterations)
     # re-solve the start on the continuation's own footing (keeps its factorization)
-    first = problem.at_param((NewtonResult(eq0._p, eq0._v, True, 0, 0, ""), eq0), t0)
+    st0 = eq0.state
+    first = problem.at_param((NewtonResult(st0.p.copy(), st0.v.copy(), True, 0, 0, ""), eq0), t0)
     if first is None:
         return Branch([eq0], [], False, f"could not restart the equilibrium at TP = {t0} nm", status=Status.NO_START)
 
@@ -240,9 +240,7 @@ def jump_to_contact(slider, fold_eq, tp_nm, interface, profile="B", conditions=N
     pushing the fold state into the disk (its spacing lowered by d* + push) and letting
     Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
     for push in pushes_nm:
-        st = copy.copy(fold_eq)
-        st._v = fold_eq._v.copy()
-        st._v[0] -= (fold_eq.min_spacing_nm + push) * NM
+        st = fold_eq.state.moved(-(fold_eq.min_spacing_nm + push) * NM)
         eq = solve_equilibrium(slider, conditions, grid, protrusion_nm=tp_nm, profile=profile, interface=interface,
                                start=st)
         if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:

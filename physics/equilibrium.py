@@ -45,13 +45,15 @@ class SolverSettings:
 
 @dataclass
 class PressureField:
-    """Nodal fields on the solver grid: ``p_pa`` (absolute pressure) and ``spacing_m``
-    (true local spacing, may be <= 0 under a protrusion), shapes (len(x_m), len(y_m))."""
+    """Nodal fields on the solver grid: ``p_pa`` (absolute pressure), ``spacing_m`` (true
+    local spacing, may be <= 0 under a protrusion) and ``recess_m`` (the slider's recess
+    as the solver sees it at the nodes), shapes (len(x_m), len(y_m))."""
 
     x_m: np.ndarray
     y_m: np.ndarray
     p_pa: np.ndarray
     spacing_m: np.ndarray
+    recess_m: np.ndarray | None = None
 
 
 @dataclass
@@ -307,7 +309,8 @@ def _check_profile_tp(protrusion_nm):
 
 def _pressure_field(model, p_int, v) -> PressureField:
     P = model.full_pressure(p_int).reshape(model.shape) * model.pa
-    return PressureField(model.x.copy(), model.y.copy(), P, model.node_spacing(v))
+    return PressureField(model.x.copy(), model.y.copy(), P, model.node_spacing(v),
+                         model.node_h0.reshape(model.shape) * H_REF)
 
 
 def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
@@ -344,7 +347,7 @@ def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
     pa, L, B = model.pa, model.L, model.B
     fld = _pressure_field(model, res.p_int, res.v)
     return PressureResult(
-        fld.x_m, fld.y_m, fld.p_pa, fld.spacing_m,
+        fld.x_m, fld.y_m, fld.p_pa, fld.spacing_m, fld.recess_m,
         lift_n=float(ev.W[0] * pa * L * B),
         pitch_torque_n_m=float(ev.W[1] * pa * L * L * B),
         roll_torque_n_m=float(ev.W[2] * pa * L * B * B),
@@ -354,6 +357,33 @@ def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
 
 
 # ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SolverState:
+    """Where a solution sits in the solver's unknowns, to start another solve from
+    (``solve_equilibrium(start=...)``): the interior pressures ``p`` (p / p_a) on a grid of
+    ``shape`` nodes and v = (h_te m, pitch rad, roll rad, TP m).  Its arrays are read-only
+    copies; :meth:`moved` makes a new state."""
+
+    p: np.ndarray
+    v: np.ndarray
+    shape: tuple[int, int]
+
+    def __post_init__(self):
+        for name in ("p", "v"):
+            a = np.array(getattr(self, name), float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if self.v.shape != (N_VARS,):
+            raise ValueError(f"v must hold {N_VARS} values (h_te, pitch, roll, TP), got shape {self.v.shape}")
+
+    def moved(self, dh_te_m: float = 0.0) -> "SolverState":
+        """The same state with the slider moved by ``dh_te_m`` (m) away from the disk
+        (negative: toward it) at fixed pitch, roll and TP."""
+        v = self.v.copy()
+        v[0] += dh_te_m
+        return SolverState(self.p, v, self.shape)
+
+
 @dataclass
 class Equilibrium:
     """Equilibrium flying attitude and its stability.
@@ -414,6 +444,14 @@ class Equilibrium:
                 force[k] = force_balance(model, ev, nr.p_int, nr.v, cond, self._extra).G[0] * scale
                 ok[k] = True
         return Disturbance(fraction=eps, delta_nm=eps * self.h_te_nm, net_force_n=force, converged=ok)
+
+    @property
+    def state(self) -> SolverState | None:
+        """The solver state of this equilibrium (a warm start for the next solve); None for
+        an equilibrium that holds none."""
+        if self._model is None or self._p is None or self._v is None:
+            return None
+        return SolverState(self._p, self._v, self._model.shape)
 
     @property
     def pressure(self) -> PressureField:
@@ -729,7 +767,7 @@ def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extr
 
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
                       protrusion_nm: float = 0.0, profile="B", interface=None,
-                      start: Equilibrium | None = None,
+                      start: Equilibrium | SolverState | None = None,
                       settings: SolverSettings | None = None) -> Equilibrium:
     """Equilibrium flying attitude under the suspension load (spec §5).
 
@@ -780,8 +818,11 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     extra = get_interface(model, interface)
     # on air alone a slider driven to the air-bearing floor has crashed: say so
     crash = AIR_FLOOR_M if extra is None else None
-    if start is not None and start._model is not None and start._model.shape == model.shape:
-        p0, v0 = start._p.copy(), start._v.copy()
+    state = start.state if isinstance(start, Equilibrium) else start
+    if state is not None and not isinstance(state, SolverState):
+        raise TypeError(f"start must be an Equilibrium or a SolverState, got {type(start).__name__}")
+    if state is not None and state.shape == model.shape:
+        p0, v0 = state.p.copy(), state.v.copy()
         predictor_factorizations = 0
         if v0[3] != protrusion_nm * NM:
             # first-order (tangent) predictor along the branch: keeps a warm start on the

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from .files import save_figure
-from .reynolds import H_REF
 
 
 def _mpl():
@@ -19,7 +18,7 @@ def _mpl():
     return plt
 
 
-def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
+def plot_equilibrium(eq, slider, out_dir: Path, title: str = "") -> list[Path]:
     """Save ``pressure.png`` (gauge pressure map, ambient-relative), ``recess.png`` (the
     slider's recess map as the solver sees it: check an imported slider at a glance) and
     ``spacing.png`` (local spacing, log colour scale) into ``out_dir``."""
@@ -28,17 +27,17 @@ def plot_equilibrium(eq, out_dir: Path, title: str = "") -> list[Path]:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    m, f = eq._model, eq.pressure
+    f, pa = eq.pressure, slider.conditions.ambient_pressure_pa
     xm, ym = f.x_m * 1e3, f.y_m * 1e3
-    tx, ty = (v * 1e3 for v in m.slider.transducer_m)
-    px, py = (v * 1e3 for v in m.slider.pivot_m)
-    q = (f.p_pa - m.pa) / m.pa
+    tx, ty = (v * 1e3 for v in slider.transducer_m)
+    px, py = (v * 1e3 for v in slider.pivot_m)
+    q = (f.p_pa - pa) / pa
     lim = np.abs(q).max()
     h = np.maximum(f.spacing_m * 1e9, 0.1)
     maps = [
         ("pressure.png", q, dict(cmap="RdBu_r", vmin=-lim, vmax=lim, shading="gouraud"), "(p - p_a) / p_a",
-         f"air-bearing pressure: peak {f.p_pa.max() / m.pa:.1f} p_a", "transducer"),
-        ("recess.png", m.node_h0.reshape(m.shape) * H_REF * 1e9, dict(cmap="cividis_r", shading="nearest"),
+         f"air-bearing pressure: peak {f.p_pa.max() / pa:.1f} p_a", "transducer"),
+        ("recess.png", f.recess_m * 1e9, dict(cmap="cividis_r", shading="nearest"),
          "recess below the ABS plane (nm)", f"recess map ({len(f.x_m)} x {len(f.y_m)} grid)", "transducer"),
         ("spacing.png", h, dict(cmap="viridis", norm=LogNorm(vmin=max(h.min(), 0.1), vmax=h.max()),
                                 shading="nearest"), "spacing (nm)",

@@ -63,7 +63,7 @@ def residual_over_load(eq) -> np.ndarray:
     (air bearing, shear, static torques, interfacial forces, load) with the pressure
     re-solved from ambient at that fixed attitude, independently of eq's own pressure."""
     m, cond = eq._model, eq._conditions
-    nr = newton(m, np.ones(m.n), eq._v, (), cond, SolverSettings(tol=1e-11))
+    nr = newton(m, np.ones(m.n), eq.state.v.copy(), (), cond, SolverSettings(tol=1e-11))
     assert nr.converged, nr.message
     ev = m.evaluate(nr.p_int, nr.v, jacobian=False)
     G = force_balance(m, ev, nr.p_int, nr.v, cond, eq._extra).G
@@ -221,7 +221,7 @@ def test_protrusion_at_the_air_floor_is_not_a_crash():
     for eq in (warm, cold):
         assert eq.converged and eq.stable, eq.message
         assert eq.min_spacing_nm < AIR_FLOOR_M / NM and "air-bearing floor" in eq.message
-        assert body_spacing(eq._model, eq._v) > 20e-9
+        assert body_spacing(eq._model, eq.state.v) > 20e-9
         assert residual_over_load(eq).max() < 1e-9
     same_state(cold, warm)
 

@@ -75,6 +75,24 @@ def test_warm_start_is_cheap(eq0):
     assert eq.fh_transducer_nm < eq0.fh_transducer_nm
 
 
+def test_solver_state_is_a_read_only_warm_start(eq0):
+    """An equilibrium's public state starts the next solve as the equilibrium itself does
+    (same answer, same cost); its arrays cannot be written; ``moved`` shifts the height
+    only; a start of another type is an error naming it."""
+    st = eq0.state
+    assert st.shape == eq0.pressure.p_pa.shape and st.v[0] == pytest.approx(eq0.h_te_nm * 1e-9)
+    with pytest.raises(ValueError, match="read-only"):
+        st.v[0] = 0.0
+    a = physics.solve_equilibrium(FEMTO, protrusion_nm=0.5, start=eq0)
+    b = physics.solve_equilibrium(FEMTO, protrusion_nm=0.5, start=st)
+    assert (a.h_te_nm, a.pitch_urad, a.factorizations) == (b.h_te_nm, b.pitch_urad, b.factorizations)
+    lower = st.moved(-2e-9)
+    np.testing.assert_allclose(lower.v - st.v, [-2e-9, 0, 0, 0], rtol=1e-12, atol=1e-22)
+    np.testing.assert_array_equal(lower.p, st.p)
+    with pytest.raises(TypeError, match="start must be an Equilibrium or a SolverState, got dict"):
+        physics.solve_equilibrium(FEMTO, start={"h_te_nm": 10})
+
+
 def test_warm_start_far_in_tp_solves_at_the_tp_asked_for():
     """Reference: the same equilibrium reached by pseudo-arclength continuation (small
     steps).  A warm start far away in TP has its predictor step limited; the solve must
@@ -84,11 +102,11 @@ def test_warm_start_far_in_tp_solves_at_the_tp_asked_for():
     grid = physics.GridSettings(nx=61, ny=45)
     base = physics.solve_equilibrium(FEMTO, grid=grid, interface=ip)
     far = physics.solve_equilibrium(FEMTO, grid=grid, protrusion_nm=20.0, interface=ip, start=base)
-    assert far._v[3] == pytest.approx(20e-9, rel=1e-12) and far.protrusion_nm == 20.0
+    assert far.state.v[3] == pytest.approx(20e-9, rel=1e-12) and far.protrusion_nm == 20.0
     eq = base
     for tp in (5.0, 10.0, 15.0, 20.0):
         eq = physics.solve_equilibrium(FEMTO, grid=grid, protrusion_nm=tp, interface=ip, start=eq)
-        assert eq.converged and eq.stable and eq._v[3] == pytest.approx(tp * 1e-9, rel=1e-12)
+        assert eq.converged and eq.stable and eq.state.v[3] == pytest.approx(tp * 1e-9, rel=1e-12)
     br = physics.sweep_protrusion(FEMTO, (0.0, 20.0), interface=ip, grid=grid)
     assert br.reached_end and br.points[-1].min_spacing_nm == pytest.approx(eq.min_spacing_nm, abs=1e-4)
 

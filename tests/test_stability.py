@@ -46,7 +46,8 @@ def test_interface_forces_match_independent_fine_quadrature(lube_eq):
     ys = np.arange(0.25e-3 + 0.125e-6, 0.45e-3, 0.25e-6)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     shape = FEMTO.protrusion_map("B")
-    h = e._v[0] + e._v[1] * (L - X) - e._v[2] * (Y - B / 2) - e._v[3] * shape(X, Y)  # recess 0 on the pad
+    v = e.state.v
+    h = v[0] + v[1] * (L - X) - v[2] * (Y - B / 2) - v[3] * shape(X, Y)  # recess 0 on the pad
     pr = interface_pressures(h, IP)
     dA = 0.25e-6**2
     adh_pad = dA * sum(pr[k].sum() for k in ("adhesion_noncontact", "adhesion_lube", "adhesion_solid"))
@@ -81,7 +82,7 @@ def test_stiffness_with_interface_matches_finite_differences(lube_eq):
     for j in range(3):
         dv = np.zeros(4)
         dv[:3] = step * M[:, j]
-        K_fd[:, j] = -(forces(e._v + dv) - forces(e._v - dv)) / (2 * step)
+        K_fd[:, j] = -(forces(e.state.v + dv) - forces(e.state.v - dv)) / (2 * step)
     np.testing.assert_allclose(e.stiffness, K_fd, rtol=3e-3, atol=3e-4 * np.abs(K_fd).max())
 
 
