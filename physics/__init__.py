@@ -32,6 +32,7 @@ from .equilibrium import (
 )
 from .grid import GridSettings, make_grid
 from .interface import InterfaceParams, interface_pressures, interface_table
+from .loading import load_slider
 from .slider import (
     GF,
     Conditions,
@@ -39,7 +40,6 @@ from .slider import (
     Region,
     Slider,
     SliderFormatError,
-    load_slider,
     recess_from_array,
 )
 

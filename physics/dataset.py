@@ -366,7 +366,7 @@ def _design_inputs(space: DesignSpace, design: dict, slider=None):
     """Slider, conditions, interface params, profile scale and TP range for a design."""
     from .equilibrium import NM
     from .interface import InterfaceParams
-    from .slider import load_slider
+    from .loading import load_slider
 
     slider = load_slider(space.slider) if slider is None else slider
     cond = slider.conditions
@@ -535,7 +535,7 @@ def _write_table(rows: list[dict], kind: str, path: Path, metadata: dict | None 
 def provenance(space: DesignSpace) -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
-    from .slider import load_slider
+    from .loading import load_slider
 
     try:
         ver = version("hdi-toolkit")
@@ -685,7 +685,7 @@ def _merged_problem(out: Path, designs: list[dict], info: dict, digest: str) -> 
 def _preflight(space: DesignSpace, designs: list[dict]):
     """(slider, each design's parameter values): a design space whose slider does not load
     or whose designs have no valid inputs cannot run at all."""
-    from .slider import load_slider
+    from .loading import load_slider
 
     try:
         slider = load_slider(space.slider)

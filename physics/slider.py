@@ -86,7 +86,6 @@ import math
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -916,37 +915,8 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
         rd.fail("slider", str(exc))
 
 
-def builtin_sliders() -> list[str]:
-    """Names of the sliders shipped with the package."""
-    folder = resources.files("physics") / "sliders"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
-
-
-def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | None = None) -> Slider:
-    """Load a slider by built-in name (``"femto-public"``), from a JSON file, or from a CML
-    Air ``rail.dat`` (with its ``run.dat`` as ``run`` for the operating conditions; without
-    it the slider gets default conditions)."""
-    path = Path(name_or_path)
-    if path.suffix.lower() == ".dat" or (path.is_dir() and (path / "rail.dat").exists()):
-        from .cml import slider_from_cml
-
-        if not path.exists():
-            raise FileNotFoundError(f"CML rail file {str(path)!r} does not exist")
-        return slider_from_cml(path, run)
-    if run is not None:
-        raise ValueError("run= is for CML rail.dat sliders; a JSON slider carries its own operating block")
-    if path.suffix.lower() == ".json" or path.exists():
-        if not path.exists():
-            raise FileNotFoundError(f"slider file {str(path)!r} does not exist")
-        text, source = path.read_text(encoding="utf-8"), str(path)
-    else:
-        res = resources.files("physics") / "sliders" / f"{name_or_path}.json"
-        if not res.is_file():
-            raise ValueError(
-                f"unknown slider {str(name_or_path)!r}: not a file, and not one of the built-in "
-                f"sliders {builtin_sliders()}"
-            )
-        text, source = res.read_text(encoding="utf-8"), f"{name_or_path} (built-in)"
+def slider_from_json_text(text: str, source: str) -> Slider:
+    """A slider from the text of a JSON slider file (``source`` names it in errors)."""
     try:
         data = json_loads_unique(text)
     except DuplicateKeyError as exc:
@@ -954,5 +924,3 @@ def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | Non
     except (ValueError, RecursionError) as exc:  # JSONDecodeError, an over-long integer, deep nesting
         raise SliderFormatError(f"{source}: not valid JSON: {exc}") from None
     return slider_from_dict(data, source)
-
-

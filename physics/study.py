@@ -29,7 +29,7 @@ from .equilibrium import NM
 from .files import atomic_write_text, save_figure
 from .interface import InterfaceParams, interface_pressures
 from .jobs import run_parallel
-from .slider import load_slider
+from .loading import load_slider
 
 CASES = {
     "t0.8_B": (0.8, "B"),
