@@ -207,104 +207,105 @@ def _plot_branches(ax, rec, ykey="min_spacing_nm", color="C0", label=None, marks
                     arrowprops=dict(arrowstyle="->", color=color, lw=1.0, ls=":"))
 
 
-def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Path]:
-    plt = _plt()
-    out_dir = Path(out_dir)
-    paths = []
+_UNSTABLE_NOTE = "solid: stable, dashed: unstable, dotted arrow: jump at the fold"
+_MARKS = (("A", "o"), ("B", "s"), ("C", "^"))
+
+
+def _fig04_dstar_vs_tp(plt, results, slider):
+    """Fig. 4: d* vs TP of the base case with the points A, B, C."""
     base = results.get("t1.0_B")
-    unstable_note = "solid: stable, dashed: unstable, dotted arrow: jump at the fold"
+    if not base:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    _plot_branches(ax, base, label="t = 1.0 nm, profile B")
+    dist = base.get("disturbance", {})
+    for key, mk in _MARKS:
+        if key in dist:
+            ax.plot(dist[key]["tp_nm"], dist[key]["min_spacing_nm"], mk, color="k", ms=7)
+            ax.annotate(key, (dist[key]["tp_nm"], dist[key]["min_spacing_nm"]), textcoords="offset points",
+                        xytext=(6, 6))
+    ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
+    ax.text(30, 1.08, "d* = t (lubricant surface)", color="0.4", fontsize=8)
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
+           title=f"Fig. 4  d* vs TP ({_UNSTABLE_NOTE})")
+    ax.title.set_fontsize(9)
+    ax.legend()
+    return fig
 
-    def finish(fig, name):
-        fig.tight_layout()
-        p = out_dir / name
-        save_figure(fig, p)
-        plt.close(fig)
-        paths.append(p)
 
-    if base:
-        # Fig. 4: d* vs TP with A, B, C
+def _force_figure(keys, title):
+    """Figs. 5, 6, 9: forces along the branches of the base case."""
+    def draw(plt, results, slider):
+        base = results.get("t1.0_B")
+        if not base:
+            return None
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        _plot_branches(ax, base, label="t = 1.0 nm, profile B")
-        dist = base.get("disturbance", {})
-        for key, mk in (("A", "o"), ("B", "s"), ("C", "^")):
-            if key in dist:
-                ax.plot(dist[key]["tp_nm"], dist[key]["min_spacing_nm"], mk, color="k", ms=7)
-                ax.annotate(key, (dist[key]["tp_nm"], dist[key]["min_spacing_nm"]), textcoords="offset points",
-                            xytext=(6, 6))
-        ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
-        ax.text(30, 1.08, "d* = t (lubricant surface)", color="0.4", fontsize=8)
-        ax.axhline(0.0, color="0.6", lw=0.8)
-        ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
-               title=f"Fig. 4  d* vs TP ({unstable_note})")
-        ax.title.set_fontsize(9)
-        ax.legend()
-        finish(fig, "fig04_dstar_vs_tp.png")
-
-        # Figs. 5, 6, 9: forces along the branches
-        for name, keys, title in (
-            ("fig05_interfacial_force.png", (("interface_net", "net interfacial (contact - adhesion)"),
-                                             ("adhesion", "adhesion")), "Fig. 5  interfacial force and adhesion"),
-            ("fig06_contact_force.png", (("contact", "contact"),), "Fig. 6  contact force"),
-            ("fig09_adhesion_parts.png", (("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
-                                          ("adhesion_solid", "solid contact")),
-             "Fig. 9  adhesion parts at equilibrium"),
-        ):
-            fig, ax = plt.subplots(figsize=(7, 4.5))
-            for k, (key, lab) in enumerate(keys):
-                _plot_branches(ax, base, ykey=key, color=f"C{k}", label=lab, marks=False)
-            ax.set(xlabel="protrusion TP* (nm)", ylabel="force (N)", title=f"{title} vs TP (t = 1.0 nm)")
-            ax.legend(fontsize=8)
-            ax.text(0.01, 0.01, "solid: stable, dashed: unstable", transform=ax.transAxes, fontsize=7, color="0.4")
-            finish(fig, name)
-
-        # Fig. 7: disturbance
-        if dist:
-            fig, ax = plt.subplots(figsize=(7, 4.5))
-            for key, mk in (("A", "o"), ("B", "s"), ("C", "^")):
-                if key in dist:
-                    d = dist[key]
-                    ax.plot(100 * np.array(d["fraction"]), 1e3 * np.array(d["net_force_n"]), mk + "-", ms=3,
-                            label=f"{key}: TP {d['tp_nm']:.2f} nm, d* {d['min_spacing_nm']:.2f} nm"
-                                  f" ({'stable' if d['stable'] else 'unstable'})")
-            ax.axhline(0, color="0.5", lw=0.8)
-            ax.set(xlabel="spacing disturbance (% of h_te), pitch and roll fixed", ylabel="net vertical force (mN)",
-                   title="Fig. 7  net force under spacing disturbances (restoring: falls with spacing)")
-            ax.title.set_fontsize(9)
-            ax.legend(fontsize=8)
-            finish(fig, "fig07_disturbance.png")
-
-        # Fig. 8: adhesion vs spacing
-        d = np.linspace(-1.5, 5, 600) * NM
-        pr = interface_pressures(d, InterfaceParams(lube_thickness_m=1.0 * NM))
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        tot = pr["adhesion_noncontact"] + pr["adhesion_lube"] + pr["adhesion_solid"]
-        ax.plot(d / NM, tot / 1e6, "k-", lw=2, label="total adhesion")
-        for k, lab in (("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
-                       ("adhesion_solid", "solid contact")):
-            ax.plot(d / NM, pr[k] / 1e6, label=lab)
-        ax.plot(d / NM, pr["contact"] / 1e6, ":", color="0.3", label="contact pressure")
-        ax.set_ylim(0, 1.3 * tot.max() / 1e6)
-        for key in ("A", "C"):
-            if key in dist:
-                ax.axvline(dist[key]["min_spacing_nm"], color="0.5", ls="--", lw=0.8)
-                ax.text(dist[key]["min_spacing_nm"], ax.get_ylim()[1] * 0.9, f" d* at {key}", color="0.3")
-        ax.set(xlabel="local spacing d (nm)", ylabel="pressure (MPa)",
-               title="Fig. 8  adhesion and its parts vs spacing (t = 1.0 nm)")
+        for k, (key, lab) in enumerate(keys):
+            _plot_branches(ax, base, ykey=key, color=f"C{k}", label=lab, marks=False)
+        ax.set(xlabel="protrusion TP* (nm)", ylabel="force (N)", title=f"{title} vs TP (t = 1.0 nm)")
         ax.legend(fontsize=8)
-        finish(fig, "fig08_adhesion_vs_spacing.png")
+        ax.text(0.01, 0.01, "solid: stable, dashed: unstable", transform=ax.transAxes, fontsize=7, color="0.4")
+        return fig
+    return draw
 
-    # Fig. 10 / 12: d* vs TP per case group
-    for name, group, title in (("fig10_lube_thickness.png", ("t0.8_B", "t1.0_B", "t1.2_B"),
-                                "Fig. 10  d* vs TP for lubricant thickness t"),
-                               ("fig12_profiles.png", ("t1.0_I", "t1.0_B", "t1.0_J"),
-                                "Fig. 12  d* vs TP for protrusion profiles (t = 1.0 nm)")):
+
+def _fig07_disturbance(plt, results, slider):
+    """Fig. 7: the net vertical force under spacing disturbances at A, B, C."""
+    dist = (results.get("t1.0_B") or {}).get("disturbance", {})
+    if not dist:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for key, mk in _MARKS:
+        if key in dist:
+            d = dist[key]
+            ax.plot(100 * np.array(d["fraction"]), 1e3 * np.array(d["net_force_n"]), mk + "-", ms=3,
+                    label=f"{key}: TP {d['tp_nm']:.2f} nm, d* {d['min_spacing_nm']:.2f} nm"
+                          f" ({'stable' if d['stable'] else 'unstable'})")
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.set(xlabel="spacing disturbance (% of h_te), pitch and roll fixed", ylabel="net vertical force (mN)",
+           title="Fig. 7  net force under spacing disturbances (restoring: falls with spacing)")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _fig08_adhesion_vs_spacing(plt, results, slider):
+    """Fig. 8: adhesion and its parts vs the local spacing, with d* at A and C."""
+    base = results.get("t1.0_B")
+    if not base:
+        return None
+    dist = base.get("disturbance", {})
+    d = np.linspace(-1.5, 5, 600) * NM
+    pr = interface_pressures(d, InterfaceParams(lube_thickness_m=1.0 * NM))
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    tot = pr["adhesion_noncontact"] + pr["adhesion_lube"] + pr["adhesion_solid"]
+    ax.plot(d / NM, tot / 1e6, "k-", lw=2, label="total adhesion")
+    for k, lab in (("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
+                   ("adhesion_solid", "solid contact")):
+        ax.plot(d / NM, pr[k] / 1e6, label=lab)
+    ax.plot(d / NM, pr["contact"] / 1e6, ":", color="0.3", label="contact pressure")
+    ax.set_ylim(0, 1.3 * tot.max() / 1e6)
+    for key in ("A", "C"):
+        if key in dist:
+            ax.axvline(dist[key]["min_spacing_nm"], color="0.5", ls="--", lw=0.8)
+            ax.text(dist[key]["min_spacing_nm"], ax.get_ylim()[1] * 0.9, f" d* at {key}", color="0.3")
+    ax.set(xlabel="local spacing d (nm)", ylabel="pressure (MPa)",
+           title="Fig. 8  adhesion and its parts vs spacing (t = 1.0 nm)")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _group_figure(group, title, label):
+    """Figs. 10, 12: d* vs TP of a group of cases, with their onsets and ends."""
+    def draw(plt, results, slider):
         present = [g for g in group if g in results]
         if not present:
-            continue
+            return None
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for k, g in enumerate(present):
             r = results[g]
-            lab = f"t = {r['lube_nm']} nm" if name.startswith("fig10") else f"case {r['profile']}"
+            lab = label(r)
             if r["onset"]:
                 lab += f": onset TP {r['onset']['tp_nm']:.2f}, d* {r['onset']['min_spacing_nm']:.2f} nm"
             _plot_branches(ax, r, color=f"C{k}", label=lab)
@@ -314,13 +315,15 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
                 ax.plot(r["end"]["tp_nm"], r["end"]["min_spacing_nm"], "^", color=f"C{k}")
         ax.axhline(0.0, color="0.6", lw=0.8)
         ax.set(xlabel="protrusion TP* (nm)", ylabel="minimum spacing d* (nm)",
-               title=f"{title}\n(o onset / critical point, ^ end of instability; {unstable_note})")
+               title=f"{title}\n(o onset / critical point, ^ end of instability; {_UNSTABLE_NOTE})")
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
-        finish(fig, name)
+        return fig
+    return draw
 
-    # Fig. 11: protrusion profiles
-    slider = load_slider(slider_name)
+
+def _fig11_protrusion_profiles(plt, results, slider):
+    """Fig. 11: the protrusion profiles I, B, J along and across the slider."""
     pz = slider.protrusion
     fig, axs = plt.subplots(1, 2, figsize=(9, 3.8))
     x = np.linspace(pz.center_m[0] - 1.3 * pz.half_width_m[0] * 1.25, slider.length_m, 400)
@@ -334,5 +337,45 @@ def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Pat
     axs[1].set(xlabel="y (mm)", title="across the width (through the peak)")
     axs[0].legend()
     fig.suptitle("Fig. 11  protrusion profiles: I steepened (0.8x width), B base, J flattened (1.25x)", fontsize=9)
-    finish(fig, "fig11_protrusion_profiles.png")
+    return fig
+
+
+#: The study's figures in the order they are written: (file name, drawing function
+#: (plt, results, slider) -> Figure or None when its cases are missing).
+FIGURES = [
+    ("fig04_dstar_vs_tp.png", _fig04_dstar_vs_tp),
+    ("fig05_interfacial_force.png", _force_figure((("interface_net", "net interfacial (contact - adhesion)"),
+                                                   ("adhesion", "adhesion")),
+                                                  "Fig. 5  interfacial force and adhesion")),
+    ("fig06_contact_force.png", _force_figure((("contact", "contact"),), "Fig. 6  contact force")),
+    ("fig09_adhesion_parts.png", _force_figure((("adhesion_noncontact", "non-contact"), ("adhesion_lube", "lubricant"),
+                                                ("adhesion_solid", "solid contact")),
+                                               "Fig. 9  adhesion parts at equilibrium")),
+    ("fig07_disturbance.png", _fig07_disturbance),
+    ("fig08_adhesion_vs_spacing.png", _fig08_adhesion_vs_spacing),
+    ("fig10_lube_thickness.png", _group_figure(("t0.8_B", "t1.0_B", "t1.2_B"),
+                                               "Fig. 10  d* vs TP for lubricant thickness t",
+                                               lambda r: f"t = {r['lube_nm']} nm")),
+    ("fig12_profiles.png", _group_figure(("t1.0_I", "t1.0_B", "t1.0_J"),
+                                         "Fig. 12  d* vs TP for protrusion profiles (t = 1.0 nm)",
+                                         lambda r: f"case {r['profile']}")),
+    ("fig11_protrusion_profiles.png", _fig11_protrusion_profiles),
+]
+
+
+def make_figures(results: dict, out_dir, slider_name="femto-public") -> list[Path]:
+    """Write the study's figures (:data:`FIGURES`) that ``results`` has the cases for;
+    returns their paths."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    slider = load_slider(slider_name)
+    paths = []
+    for name, draw in FIGURES:
+        fig = draw(plt, results, slider)
+        if fig is None:
+            continue
+        fig.tight_layout()
+        save_figure(fig, out_dir / name)
+        plt.close(fig)
+        paths.append(out_dir / name)
     return paths
