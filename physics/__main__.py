@@ -8,27 +8,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
-
-def _jsonable(obj):
-    if isinstance(obj, np.ndarray):
-        if np.iscomplexobj(obj):
-            return {"real": obj.real.tolist(), "imag": obj.imag.tolist()}
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    return obj
-
-
-def equilibrium_record(eq) -> dict:
-    keys = ["converged", "iterations", "factorizations", "message", "protrusion_nm", "fh_transducer_nm",
-            "min_spacing_nm", "h_te_nm", "pitch_urad", "roll_urad", "forces", "torques", "stiffness",
-            "eigenvalues", "det_k", "min_sym_eigenvalue", "stable"]
-    return {k: _jsonable(getattr(eq, k)) for k in keys}
-
 
 def _cmd_solve(args) -> int:
     from . import GridSettings, load_slider, solve_equilibrium
@@ -49,7 +28,7 @@ def _cmd_solve(args) -> int:
     if args.json:
         print(json.dumps({"slider": slider.name, "load_gf": conditions.load_gf,
                           "speed_m_s": conditions.speed_m_s, "slip": conditions.slip,
-                          **equilibrium_record(eq)}, indent=2))
+                          **eq.to_dict()}, indent=2))
     else:
         print(f"slider {slider.name}: load {conditions.load_gf:g} gf, speed {conditions.speed_m_s:g} m/s, "
               f"slip {conditions.slip}")

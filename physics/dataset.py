@@ -90,6 +90,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .equilibrium import RECORD_COLUMNS, RECORD_FORCES
 from .files import (
     FolderLockedError,
     atomic_target,
@@ -103,12 +104,8 @@ from .jobs import run_parallel
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
 BRANCH_KINDS = ("flying", "contact_up", "contact_down")
-FORCE_COLUMNS = ("air_bearing", "air_shear_x", "adhesion", "adhesion_noncontact", "adhesion_lube",
-                 "adhesion_solid", "contact", "friction", "interface_net")
-OUTPUT_COLUMNS = ("h_te_nm", "pitch_urad", "roll_urad", "fh_transducer_nm", "min_spacing_nm",
-                  *(f"force_{k}_n" for k in FORCE_COLUMNS), "eig_real_0", "eig_real_1", "eig_real_2",
-                  "eig_imag_0", "eig_imag_1", "eig_imag_2", "det_k", "min_sym_eigenvalue", "stable",
-                  "converged", "newton_iterations")
+FORCE_COLUMNS = RECORD_FORCES
+OUTPUT_COLUMNS = RECORD_COLUMNS
 MAX_GRID_NODES = 10001  # per direction: a design space asking for more would not fit in memory
 
 
@@ -395,19 +392,6 @@ def full_inputs(space: DesignSpace, design: dict, slider=None) -> dict:
             "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
 
 
-def _point_row(eq) -> dict:
-    f = eq.forces
-    er, ei = eq.eigenvalues.real, eq.eigenvalues.imag
-    row = {"h_te_nm": eq.h_te_nm, "pitch_urad": eq.pitch_urad, "roll_urad": eq.roll_urad,
-           "fh_transducer_nm": eq.fh_transducer_nm, "min_spacing_nm": eq.min_spacing_nm,
-           **{f"force_{k}_n": float(f.get(k, 0.0)) for k in FORCE_COLUMNS},
-           "det_k": eq.det_k, "min_sym_eigenvalue": eq.min_sym_eigenvalue, "stable": bool(eq.stable),
-           "converged": bool(eq.converged), "newton_iterations": int(eq.iterations)}
-    for k in range(3):
-        row[f"eig_real_{k}"] = float(er[k]) if k < len(er) else math.nan
-        row[f"eig_imag_{k}"] = float(ei[k]) if k < len(ei) else math.nan
-    return {k: float(v) if isinstance(v, (np.floating,)) else v for k, v in row.items()}
-
 
 def trace_design(space_dict: dict, design: dict) -> dict:
     """Trace one design (runs in a worker).  Returns {"points": [...], "boundaries": [...],
@@ -435,7 +419,7 @@ def trace_design(space_dict: dict, design: dict) -> dict:
                     s += math.hypot(eq.protrusion_nm - prev.protrusion_nm, eq.min_spacing_nm - prev.min_spacing_nm)
                 prev = eq
                 points.append({**base, "tp_nm": eq.protrusion_nm, "branch_id": bid, "branch_kind": kind,
-                               "point_index": i, "arclength_nm": s, **_point_row(eq), "message": ""})
+                               "point_index": i, "arclength_nm": s, **eq.record(), "message": ""})
             for b in br.boundaries:
                 bounds.append({**base, "branch_id": bid, "branch_kind": kind, "tp_nm": b.tp_nm,
                                "min_spacing_nm": b.min_spacing_nm, "kind": b.kind, "point_index": b.index,

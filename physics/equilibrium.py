@@ -357,6 +357,28 @@ def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
 
 
 # ---------------------------------------------------------------------------------------
+#: The forces (N) in an equilibrium's flat record, as ``force_<name>_n`` (0 where absent).
+RECORD_FORCES = ("air_bearing", "air_shear_x", "adhesion", "adhesion_noncontact", "adhesion_lube",
+                 "adhesion_solid", "contact", "friction", "interface_net")
+#: The keys of :meth:`Equilibrium.record` (the columns of a dataset's points table).
+RECORD_COLUMNS = ("h_te_nm", "pitch_urad", "roll_urad", "fh_transducer_nm", "min_spacing_nm",
+                  *(f"force_{k}_n" for k in RECORD_FORCES), "eig_real_0", "eig_real_1", "eig_real_2",
+                  "eig_imag_0", "eig_imag_1", "eig_imag_2", "det_k", "min_sym_eigenvalue", "stable",
+                  "converged", "newton_iterations")
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            return {"real": obj.real.tolist(), "imag": obj.imag.tolist()}
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    return obj
+
+
 @dataclass(frozen=True)
 class SolverState:
     """Where a solution sits in the solver's unknowns, to start another solve from
@@ -462,6 +484,31 @@ class Equilibrium:
     @property
     def attitude(self) -> tuple[float, float, float]:
         return self.h_te_nm, self.pitch_urad, self.roll_urad
+
+    def record(self) -> dict:
+        """The equilibrium as one flat row of scalars (:data:`RECORD_COLUMNS`: attitude,
+        spacings, forces, stiffness eigenvalues, stability, convergence), as datasets and
+        the study store it."""
+        f = self.forces
+        er, ei = self.eigenvalues.real, self.eigenvalues.imag
+        row = {"h_te_nm": self.h_te_nm, "pitch_urad": self.pitch_urad, "roll_urad": self.roll_urad,
+               "fh_transducer_nm": self.fh_transducer_nm, "min_spacing_nm": self.min_spacing_nm,
+               **{f"force_{k}_n": float(f.get(k, 0.0)) for k in RECORD_FORCES},
+               "det_k": self.det_k, "min_sym_eigenvalue": self.min_sym_eigenvalue, "stable": bool(self.stable),
+               "converged": bool(self.converged), "newton_iterations": int(self.iterations)}
+        for k in range(3):
+            row[f"eig_real_{k}"] = float(er[k]) if k < len(er) else math.nan
+            row[f"eig_imag_{k}"] = float(ei[k]) if k < len(ei) else math.nan
+        return {k: float(v) if isinstance(v, (np.floating,)) else v for k, v in row.items()}
+
+    def to_dict(self) -> dict:
+        """The whole equilibrium as JSON-ready values (forces and torques by name, the
+        stiffness matrix, complex eigenvalues as real and imaginary parts, the solver's
+        message and cost): what ``python -m physics solve --json`` prints."""
+        keys = ["converged", "iterations", "factorizations", "message", "protrusion_nm", "fh_transducer_nm",
+                "min_spacing_nm", "h_te_nm", "pitch_urad", "roll_urad", "forces", "torques", "stiffness",
+                "eigenvalues", "det_k", "min_sym_eigenvalue", "stable"]
+        return {k: _jsonable(getattr(self, k)) for k in keys}
 
     def summary(self) -> str:
         from .report import format_equilibrium

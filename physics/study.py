@@ -38,19 +38,11 @@ CASES = {
     "t1.0_I": (1.0, "I"),
     "t1.0_J": (1.0, "J"),
 }
-FORCE_KEYS = ("air_bearing", "adhesion", "adhesion_noncontact", "adhesion_lube", "adhesion_solid",
-              "contact", "friction", "interface_net")
+CASE_SCHEMA = 2  # version of the case records kept in cases/ (2: points are Equilibrium.record() rows)
 
 
 def _point_record(eq) -> dict:
-    return {
-        "tp_nm": eq.protrusion_nm, "min_spacing_nm": eq.min_spacing_nm, "fh_transducer_nm": eq.fh_transducer_nm,
-        "h_te_nm": eq.h_te_nm, "pitch_urad": eq.pitch_urad, "roll_urad": eq.roll_urad,
-        "stable": bool(eq.stable), "det_k": eq.det_k, "min_sym_eigenvalue": eq.min_sym_eigenvalue,
-        "eigenvalues_real": [float(e.real) for e in eq.eigenvalues],
-        "eigenvalues_imag": [float(e.imag) for e in eq.eigenvalues],
-        **{k: eq.forces.get(k, 0.0) for k in FORCE_KEYS},
-    }
+    return {"tp_nm": eq.protrusion_nm, **eq.record()}
 
 
 def _branch_record(br) -> dict:
@@ -69,8 +61,8 @@ def run_case(name: str, slider_name: str = "femto-public", tp_max: float = 45.0,
     slider = load_slider(slider_name)
     ip = InterfaceParams(lube_thickness_m=t_lube * NM)
     t0 = time.perf_counter()
-    out = {"name": name, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max, "grid": _grid_key(grid),
-           "end": None}
+    out = {"name": name, "schema": CASE_SCHEMA, "lube_nm": t_lube, "profile": profile, "tp_max_nm": tp_max,
+           "grid": _grid_key(grid), "end": None}
     tr = trace_branches(slider, (0.0, tp_max), interface=ip, profile=profile, grid=grid)
     flying, onset, end = tr.flying, tr.onset, tr.end
     out["flying"] = _branch_record(flying)
@@ -135,7 +127,8 @@ def run_study(out_dir, slider_name: str = "femto-public", tp_max: float = 45.0, 
         f = case_dir / f"{n}.json"
         if f.exists():
             rec = json.loads(f.read_text())
-            if rec.get("tp_max_nm") == tp_max and rec.get("grid") == _grid_key(grid):
+            if (rec.get("schema") == CASE_SCHEMA and rec.get("tp_max_nm") == tp_max
+                    and rec.get("grid") == _grid_key(grid)):
                 results[n] = rec
                 continue
         todo.append(n)
@@ -242,7 +235,7 @@ def _force_figure(keys, title):
             return None
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for k, (key, lab) in enumerate(keys):
-            _plot_branches(ax, base, ykey=key, color=f"C{k}", label=lab, marks=False)
+            _plot_branches(ax, base, ykey=f"force_{key}_n", color=f"C{k}", label=lab, marks=False)
         ax.set(xlabel="protrusion TP* (nm)", ylabel="force (N)", title=f"{title} vs TP (t = 1.0 nm)")
         ax.legend(fontsize=8)
         ax.text(0.01, 0.01, "solid: stable, dashed: unstable", transform=ax.transAxes, fontsize=7, color="0.4")
