@@ -96,6 +96,7 @@ def run_seed(a, seed: int) -> dict:
 
     from physics.dataset import read_dataset
     from surrogate.active import acquisition
+    from surrogate.data import first_loss_row
     from surrogate.screen import spread_selection
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
@@ -110,8 +111,7 @@ def run_seed(a, seed: int) -> dict:
     design = {p: {int(i): float(pts[p][first[int(i)]]) for i in ids} for p in params}
     onset = {}
     for i in ids:
-        r = np.flatnonzero((bds["design_id"] == i) & (bds["branch_kind"] == "flying"))
-        onset[int(i)] = float(bds["tp_nm"][r[0]])
+        onset[int(i)] = float(bds["tp_nm"][first_loss_row(bds, i, "flying")])
 
     def table(sel):
         return {p: np.array([design[p][int(i)] for i in sel]) for p in params}

@@ -63,6 +63,7 @@ def main(argv=None) -> dict:
     from physics.files import atomic_write_text
     from surrogate import Surrogate
     from surrogate.active import ActiveSettings, run_active
+    from surrogate.data import first_loss_row
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
     torch.set_num_threads(min(2, torch.get_num_threads()))
@@ -87,9 +88,9 @@ def main(argv=None) -> dict:
     test = {p: tp[p][first] for p in base.varied}
     ref = np.full(len(tid), np.nan)
     for j, i in enumerate(tid):
-        r = np.flatnonzero((tb["design_id"] == i) & (tb["branch_kind"] == "flying"))
-        if len(r):
-            ref[j] = tb["tp_nm"][r[0]]
+        r = first_loss_row(tb, i, "flying")
+        if r is not None:
+            ref[j] = tb["tp_nm"][r]
     has = np.isfinite(ref)
     lo_tp, hi_tp = base.parameters["tp_nm"]
 

@@ -154,6 +154,16 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
     return pts, bds, meta
 
 
+def first_loss_row(bounds: dict, design_id, kind: str) -> int | None:
+    """The row of a dataset's boundaries table where branch ``kind`` (``"flying"``,
+    ``"contact_down"``, ...) of design ``design_id`` first loses stability (stable before,
+    unstable after, in the direction it was traced), or None: the onset on ``"flying"``,
+    the end on ``"contact_down"``."""
+    r = np.flatnonzero((bounds["design_id"] == design_id) & (bounds["branch_kind"] == kind)
+                       & bounds["stable_before"].astype(bool) & ~bounds["stable_after"].astype(bool))
+    return int(r[0]) if len(r) else None
+
+
 def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
     """One row per design of ``pts`` (with ``branch_frac``): ``design_id``, the design
     ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
@@ -166,10 +176,9 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
     for which, kind in (("onset", "flying"), ("end", "contact_down")):
         tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
         for j, i in enumerate(ids):
-            r = np.flatnonzero((bounds["design_id"] == i) & (bounds["branch_kind"] == kind)
-                               & bounds["stable_before"].astype(bool) & ~bounds["stable_after"].astype(bool))
-            if len(r):
-                tp[j], ds[j] = bounds["tp_nm"][r[0]], bounds["min_spacing_nm"][r[0]]
+            r = first_loss_row(bounds, i, kind)
+            if r is not None:
+                tp[j], ds[j] = bounds["tp_nm"][r], bounds["min_spacing_nm"][r]
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
     for which, kind, pick in (("start", "flying", np.argmin), ("top", "contact_up", np.argmax)):
         tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)

@@ -21,7 +21,7 @@ from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.cli import LightningCLI
 
 from physics.files import atomic_write_text
-from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
+from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule, first_loss_row
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure
 from surrogate.predict import Surrogate
@@ -234,8 +234,8 @@ def verification_metrics(ver, dm: EquilibriumDataModule, ids, sur: Surrogate, se
     diffs, full = {"onset": [], "end": []}, []
     for row, i in zip(ver.rows, ids):
         for which, kind in (("onset", "flying"), ("end", "contact_down")):
-            r = np.flatnonzero((bd["design_id"] == i) & (bd["branch_kind"] == kind))
-            diffs[which].append(abs(row[f"{which}_tp_nm"] - bd["tp_nm"][r[0]]) if len(r) else np.nan)
+            r = first_loss_row(bd, i, kind)
+            diffs[which].append(abs(row[f"{which}_tp_nm"] - bd["tp_nm"][r]) if r is not None else np.nan)
         full.append(int((cols["design_id"] == i).sum()))
     s = dict(ver.summary)
     for which in ("onset", "end"):
@@ -323,9 +323,9 @@ def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "tes
     for which, kind in (("onset", "flying"), ("end", "contact_down")):
         ref_tp, ref_ds = [], []
         for i in ids:
-            r = np.flatnonzero((bd["design_id"] == i) & (bd["branch_kind"] == kind))
-            ref_tp.append(bd["tp_nm"][r[0]] if len(r) else np.nan)
-            ref_ds.append(bd["min_spacing_nm"][r[0]] if len(r) else np.nan)
+            r = first_loss_row(bd, i, kind)
+            ref_tp.append(bd["tp_nm"][r] if r is not None else np.nan)
+            ref_ds.append(bd["min_spacing_nm"][r] if r is not None else np.nan)
         e_tp = np.abs(b[f"{which}_tp_nm"] - np.array(ref_tp))
         e_ds = np.abs(b[f"{which}_min_spacing_nm"] - np.array(ref_ds))
         res[f"{which}_tp_abs_error_mean_nm"] = float(np.nanmean(e_tp))
