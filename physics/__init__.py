@@ -3,11 +3,12 @@
 Data flow: slider geometry (``slider``) -> grid (``grid``) -> spacing -> air bearing
 (``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) ->
 equilibrium and stiffness (``equilibrium``) -> sweeps through folds (``continuation``, on the
-generic engine ``arclength``) ->
+generic engine ``arclength``) -> one setup as one object (``case``) ->
 the published study (``study``).
 """
 
 from . import slip
+from .case import Case
 from .cml import save_cml
 from .continuation import (
     Boundary,
@@ -44,7 +45,7 @@ from .slider import (
 )
 
 __all__ = [
-    "Boundary", "Branch", "BranchSet", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
+    "Boundary", "Branch", "BranchSet", "Case", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
     "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion", "Region",
     "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status", "interface_pressures", "interface_table",
     "load_slider",

@@ -359,9 +359,12 @@ def _load_yaml(text: str):
 # one design
 
 
-def _design_inputs(space: DesignSpace, design: dict, slider=None):
-    """Slider, conditions, interface params, profile scale and TP range for a design."""
+def design_case(space: DesignSpace, design: dict, slider=None):
+    """The solver case (:class:`physics.case.Case`) of one design of ``space``: its slider
+    (``slider``: the space's, already loaded), conditions, grid, profile and interface."""
+    from .case import Case
     from .equilibrium import NM
+    from .grid import GridSettings
     from .interface import InterfaceParams
     from .loading import load_slider
 
@@ -371,7 +374,6 @@ def _design_inputs(space: DesignSpace, design: dict, slider=None):
         cond = cond.with_load_gf(design["load_gf"])
     if "speed_m_s" in design:
         cond = dataclasses.replace(cond, speed_m_s=design["speed_m_s"])
-    ip = InterfaceParams()
     changes = {}
     if "lube_nm" in design:
         changes["lube_thickness_m"] = design["lube_nm"] * NM
@@ -379,15 +381,15 @@ def _design_inputs(space: DesignSpace, design: dict, slider=None):
         changes["sigma_m"] = design["sigma_nm"] * NM
     if "adhesion_energy_j_m2" in design:
         changes["adhesion_energy_j_m2"] = design["adhesion_energy_j_m2"]
-    ip = dataclasses.replace(ip, **changes)
-    steep = float(design.get("steepness", 1.0))
-    return slider, cond, ip, steep, tuple(space.parameters["tp_nm"])
+    ip = dataclasses.replace(InterfaceParams(), **changes)
+    return Case(slider, cond, GridSettings(**space.grid), float(design.get("steepness", 1.0)), ip)
 
 
 def full_inputs(space: DesignSpace, design: dict, slider=None) -> dict:
     """Every design parameter's value for a design (fixed, sampled or default); ``slider``:
     the space's slider, already loaded."""
-    slider, cond, ip, steep, _ = _design_inputs(space, design, slider)
+    case = design_case(space, design, slider)
+    cond, ip, steep = case.conditions, case.interface, case.profile
     return {"lube_nm": ip.lube_thickness_m * 1e9, "steepness": steep, "sigma_nm": ip.sigma_m * 1e9,
             "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
 
@@ -397,9 +399,6 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     """Trace one design (runs in a worker).  Returns {"points": [...], "boundaries": [...],
     "seconds": s, "worker_peak_mb": m}; a trace that raises becomes one record with
     ``converged`` False and its message, and the result's ``failed`` holds the message."""
-    from .continuation import trace_branches
-    from .grid import GridSettings
-
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
     inputs = full_inputs(space, design)
@@ -407,9 +406,7 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     points, bounds = [], []
     failed = ""
     try:
-        slider, cond, ip, steep, tp = _design_inputs(space, design)
-        tr = trace_branches(slider, tp, interface=ip, profile=steep, conditions=cond,
-                            grid=GridSettings(**space.grid))
+        tr = design_case(space, design).trace(tuple(space.parameters["tp_nm"]))
         for b_idx, (kind, br) in enumerate(tr.branches()):
             bid = int(design["design_id"]) * 8 + b_idx
             s = 0.0
@@ -438,39 +435,6 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     rec = {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
     if failed:
         rec["failed"] = failed
-    return rec
-
-
-def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
-                  margin_nm: float = 1.0) -> dict:
-    """Locate one design's boundaries near guesses (runs in a worker; see
-    :func:`physics.continuation.locate_boundaries`).  Returns {"onset": {...} | None,
-    "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
-    "equilibria", "seconds", "messages", "failed"}; an exception comes back as ``failed`` and
-    a message."""
-    from .continuation import locate_boundaries
-    from .grid import GridSettings
-
-    space = DesignSpace(**space_dict)
-    t0 = time.perf_counter()
-    rec = {"design_id": design.get("design_id"), "onset": None, "end": None, "pieces": {}, "equilibria": 0,
-           "seconds": 0.0, "messages": [], "failed": False}
-    try:
-        slider, cond, ip, steep, tp = _design_inputs(space, design)
-        res = locate_boundaries(slider, onset_guess, end_guess, tp, interface=ip, profile=steep, conditions=cond,
-                                grid=GridSettings(**space.grid), margin_nm=margin_nm)
-    except Exception as exc:  # record the failure, don't lose the batch
-        rec["failed"] = True
-        rec["messages"].append(f"{type(exc).__name__}: {exc}")
-        rec["seconds"] = time.perf_counter() - t0
-        return rec
-    for which in ("onset", "end"):
-        b = getattr(res, which)
-        if b is not None:
-            rec[which] = {"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind}
-    rec["pieces"] = {k: {"tp_nm": br.tp_nm.tolist(), "min_spacing_nm": br.min_spacing_nm.tolist(),
-                         "stable": br.stable.tolist()} for k, br in res.pieces.items()}
-    rec.update(equilibria=res.equilibria, seconds=time.perf_counter() - t0, messages=res.messages)
     return rec
 
 

@@ -50,6 +50,40 @@ class Verification:
         return len(self.rows)
 
 
+
+def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
+                  margin_nm: float = 1.0) -> dict:
+    """Locate one design's boundaries near guesses (runs in a worker; see
+    :meth:`physics.case.Case.locate`).  Returns {"onset": {...} | None,
+    "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
+    "equilibria", "seconds", "messages", "failed"}; an exception comes back as ``failed`` and
+    a message."""
+    import time
+
+    from physics.dataset import DesignSpace, design_case
+
+    space = DesignSpace(**space_dict)
+    t0 = time.perf_counter()
+    rec = {"design_id": design.get("design_id"), "onset": None, "end": None, "pieces": {}, "equilibria": 0,
+           "seconds": 0.0, "messages": [], "failed": False}
+    try:
+        res = design_case(space, design).locate(onset_guess, end_guess, tuple(space.parameters["tp_nm"]),
+                                                margin_nm=margin_nm)
+    except Exception as exc:  # record the failure, don't lose the batch
+        rec["failed"] = True
+        rec["messages"].append(f"{type(exc).__name__}: {exc}")
+        rec["seconds"] = time.perf_counter() - t0
+        return rec
+    for which in ("onset", "end"):
+        b = getattr(res, which)
+        if b is not None:
+            rec[which] = {"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind}
+    rec["pieces"] = {k: {"tp_nm": br.tp_nm.tolist(), "min_spacing_nm": br.min_spacing_nm.tolist(),
+                         "stable": br.stable.tolist()} for k, br in res.pieces.items()}
+    rec.update(equilibria=res.equilibria, seconds=time.perf_counter() - t0, messages=res.messages)
+    return rec
+
+
 def solver_space(model) -> dict:
     """The design space (``physics.dataset.DesignSpace`` dict: slider, grid, fixed values,
     TP range) the surrogate's training data came from, to solve its designs the same way."""
@@ -122,7 +156,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     ``flagged`` verdict with its ``reason``, and the solver cost (``solver_equilibria``,
     ``solver_seconds``).
     """
-    from physics.dataset import DesignSpace, verify_design
+    from physics.dataset import DesignSpace
     from physics.files import atomic_write_text
     from physics.jobs import run_parallel
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import physics
-from physics.equilibrium import pivot_transform
+from physics.equilibrium import get_model, pivot_transform
 
 FEMTO = physics.load_slider()
 
@@ -91,6 +91,26 @@ def test_solver_state_is_a_read_only_warm_start(eq0):
     np.testing.assert_array_equal(lower.p, st.p)
     with pytest.raises(TypeError, match="start must be an Equilibrium or a SolverState, got dict"):
         physics.solve_equilibrium(FEMTO, start={"h_te_nm": 10})
+
+
+def test_a_case_solves_as_the_keyword_functions_do(eq0):
+    """physics.Case bundles slider, conditions, grid, profile and interface: its solve and
+    sweep give the keyword functions' answers on the same model; bad parts are errors
+    naming them; replace() makes a new case."""
+    case = physics.Case(FEMTO)
+    assert case.conditions is FEMTO.conditions and case.interface is None
+    eq = case.solve()
+    assert (eq.h_te_nm, eq.pitch_urad, eq.iterations) == (eq0.h_te_nm, eq0.pitch_urad, eq0.iterations)
+    assert case.model is get_model(FEMTO, grid=physics.GridSettings())
+    small = case.replace(grid=physics.GridSettings(nx=41, ny=31), interface=physics.InterfaceParams())
+    br = small.sweep((0.0, 2.0))
+    ref = physics.sweep_protrusion(FEMTO, (0.0, 2.0), interface=physics.InterfaceParams(),
+                                   grid=physics.GridSettings(nx=41, ny=31))
+    np.testing.assert_array_equal(br.min_spacing_nm, ref.min_spacing_nm)
+    with pytest.raises(TypeError, match="grid must be physics.GridSettings, got dict"):
+        physics.Case(FEMTO, grid={"nx": 41})
+    with pytest.raises(TypeError, match="slider must be a physics.Slider, got str"):
+        physics.Case("femto-public")
 
 
 def test_warm_start_far_in_tp_solves_at_the_tp_asked_for():

@@ -96,7 +96,7 @@ def test_far_off_guesses_still_give_the_solver_boundaries():
     """Reference: the dataset's full trace of design 2.  Guesses far past the boundaries
     (onset 50 nm: beyond the range; end -3 nm: below it) make the chained starts stop
     where the branch ends and the trace begin there; the boundaries are the same."""
-    from physics.dataset import verify_design
+    from surrogate.verification import verify_design
 
     design, (on_tp, _), (end_tp, _) = reference(2)
     rec = verify_design(META["design_space"], {"design_id": 2, **design}, 50.0, -3.0, 0.0)
