@@ -254,8 +254,8 @@ def _locate(problem: ContinuationProblem, base, t, ds, kind, index, st_a, st_b,
         return problem.stability(state)[2]
 
     def at(sigma):
-        st, _ = problem.correct(base, t, problem.u(base) + sigma * t, sigma)
-        return st
+        state, _ = problem.correct(base, t, problem.u(base) + sigma * t, sigma)
+        return state
 
     lo, hi = 0.0, ds
     f_lo = test(base)
@@ -270,20 +270,20 @@ def _locate(problem: ContinuationProblem, base, t, ds, kind, index, st_a, st_b,
         mid = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
         if not (lo < mid < hi) or abs(p_hi - p_lo) > 4 * s.boundary_tol and side:
             mid = 0.5 * (lo + hi)  # fall back to bisection when the secant stalls
-        st = at(mid)
-        if st is None:
+        state = at(mid)
+        if state is None:
             mid = 0.5 * (lo + hi)
-            st = at(mid)
-            if st is None:
+            state = at(mid)
+            if state is None:
                 break
-        f = test(st)
+        f = test(state)
         if np.sign(f) == np.sign(f_lo):
-            lo, f_lo, p_lo = mid, f, problem.param(st)
+            lo, f_lo, p_lo = mid, f, problem.param(state)
             if side == -1:
                 f_hi *= 0.5
             side = -1
         else:
-            hi, f_hi, p_hi, best = mid, f, problem.param(st), st
+            hi, f_hi, p_hi, best = mid, f, problem.param(state), state
             if side == 1:
                 f_lo *= 0.5
             side = 1

@@ -109,40 +109,40 @@ class _SliderProblem:
                                        reuse_factorization=settings.reuse_factorization)
 
     # states are (NewtonResult, Equilibrium)
-    def u(self, st):
-        return st[0].v / self.scale
+    def u(self, state):
+        return state[0].v / self.scale
 
-    def param(self, st):
-        return st[0].v[3] / NM
+    def param(self, state):
+        return state[0].v[3] / NM
 
-    def spacing(self, st):
-        return st[1].min_spacing_nm
+    def spacing(self, state):
+        return state[1].min_spacing_nm
 
-    def public(self, st):
-        return st[1]
+    def public(self, state):
+        return state[1]
 
-    def release(self, st):
+    def release(self, state):
         """Drop the factorization of a point the continuation has left (memory)."""
-        st[0].lu = st[0].ev = st[0].bal = st[0].sens = None
+        state[0].lu = state[0].ev = state[0].bal = state[0].sens = None
 
-    def describe(self, st):
-        return f"TP = {self.param(st):.4f} nm (d* = {st[1].min_spacing_nm:.4f} nm)"
+    def describe(self, state):
+        return f"TP = {self.param(state):.4f} nm (d* = {state[1].min_spacing_nm:.4f} nm)"
 
-    def stability(self, st):
-        eq = st[1]
+    def stability(self, state):
+        eq = state[1]
         return bool(eq.stable), float(eq.det_k), float(eq.eigenvalues.real.min())
 
-    def tangent(self, st, previous):
-        J = sensitivity(st[0])[0][:, list(self.FREE)] * self.scale  # (3, 4), scaled
+    def tangent(self, state, previous):
+        J = sensitivity(state[0])[0][:, list(self.FREE)] * self.scale  # (3, 4), scaled
         _, _, vt = np.linalg.svd(J)
         t = vt[-1]
         if previous is not None and t @ previous < 0:
             t = -t
         return t / np.linalg.norm(t)
 
-    def correct(self, st, t, u_pred, ds):
-        nr = st[0]
-        dp = (sensitivity(nr)[1][:, list(self.FREE)] * self.scale) @ (u_pred - self.u(st))
+    def correct(self, state, t, u_pred, ds):
+        nr = state[0]
+        dp = (sensitivity(nr)[1][:, list(self.FREE)] * self.scale) @ (u_pred - self.u(state))
         v0 = u_pred * self.scale
         res = newton(self.model, nr.p_int + dp, v0, self.FREE, self.conditions, self.settings, self.extra,
                      constraint=(t, u_pred))
@@ -153,10 +153,10 @@ class _SliderProblem:
     def _wrap(self, res):
         return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.extra)
 
-    def at_param(self, st, tp_nm):
-        """The equilibrium at TP = ``tp_nm`` near ``st``: the first-order predictor along
+    def at_param(self, state, tp_nm):
+        """The equilibrium at TP = ``tp_nm`` near ``state``: the first-order predictor along
         the branch (dq/dTP at fixed TP from the sensitivities), then Newton at fixed TP."""
-        nr = st[0]
+        nr = state[0]
         v0, p0 = nr.v.copy(), nr.p_int
         dtp = tp_nm * NM - v0[3]
         if dtp != 0.0 and nr.lu is not None:

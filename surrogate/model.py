@@ -108,27 +108,27 @@ class SurrogateMLP(L.LightningModule):
             self.set_normalization(normalization)
 
     # -- normalization ------------------------------------------------------------------
-    def set_normalization(self, nz: dict) -> None:
-        if list(nz["inputs"]) != list(self.inputs) or list(nz["targets"]) != list(self.targets):
-            raise ValueError(f"normalization is for inputs {nz['inputs']} / targets {nz['targets']}, "
+    def set_normalization(self, norm: dict) -> None:
+        if list(norm["inputs"]) != list(self.inputs) or list(norm["targets"]) != list(self.targets):
+            raise ValueError(f"normalization is for inputs {norm['inputs']} / targets {norm['targets']}, "
                              f"the model has {list(self.inputs)} / {list(self.targets)}")
-        if "d_mean" not in nz:  # an identity landmark normalization (hand-made normalizations in tests)
+        if "d_mean" not in norm:  # an identity landmark normalization (hand-made normalizations in tests)
             n_l = len(self.landmark_names)
-            nz = {**nz, "design_inputs": list(self.design_inputs), "landmarks": list(self.landmark_names),
+            norm = {**norm, "design_inputs": list(self.design_inputs), "landmarks": list(self.landmark_names),
                   "d_mean": [0.0] * len(self.design_inputs), "d_std": [1.0] * len(self.design_inputs),
                   "l_mean": [0.0] * n_l, "l_std": [1.0] * n_l}
-        if list(nz["landmarks"]) != list(self.landmark_names):
-            raise ValueError(f"normalization is for landmarks {nz['landmarks']}, the model has "
+        if list(norm["landmarks"]) != list(self.landmark_names):
+            raise ValueError(f"normalization is for landmarks {norm['landmarks']}, the model has "
                              f"{list(self.landmark_names)}")
-        self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in nz.items()}
+        self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in norm.items()}
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
-            getattr(self, k).copy_(torch.tensor(nz[k], dtype=torch.float32))
-        if "l_present" in nz:
-            self.l_present.copy_(torch.tensor(nz["l_present"], dtype=torch.bool))
-        if "l_poly" in nz:  # (normalizations from before the baseline have none: the head alone)
-            self.l_poly_degree = int(nz["l_poly_degree"])
-            self.l_poly = torch.tensor(nz["l_poly"], dtype=torch.float32)
-            self.l_res.copy_(torch.tensor(nz["l_res"], dtype=torch.float32))
+            getattr(self, k).copy_(torch.tensor(norm[k], dtype=torch.float32))
+        if "l_present" in norm:
+            self.l_present.copy_(torch.tensor(norm["l_present"], dtype=torch.bool))
+        if "l_poly" in norm:  # (normalizations from before the baseline have none: the head alone)
+            self.l_poly_degree = int(norm["l_poly_degree"])
+            self.l_poly = torch.tensor(norm["l_poly"], dtype=torch.float32)
+            self.l_res.copy_(torch.tensor(norm["l_res"], dtype=torch.float32))
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale);
@@ -142,9 +142,9 @@ class SurrogateMLP(L.LightningModule):
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if dm is None:
             return
-        nz = getattr(dm, "normalization", None)
-        if nz is not None and (stage == "fit" or self.hparams.get("normalization") is None):
-            self.set_normalization(nz)
+        norm = getattr(dm, "normalization", None)
+        if norm is not None and (stage == "fit" or self.hparams.get("normalization") is None):
+            self.set_normalization(norm)
         self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
 
     # -- forward ------------------------------------------------------------------------
@@ -187,9 +187,9 @@ class SurrogateMLP(L.LightningModule):
         reg = (mse * self.target_weights).mean()
         bce = F.binary_cross_entropy_with_logits(out[:, -1], stable)
         loss = reg + self.hparams.stability_weight * bce
-        lm = self._landmark_loss(stage)
-        if lm is not None:
-            loss = loss + self.hparams.landmark_weight * lm[0]
+        landmark_loss = self._landmark_loss(stage)
+        if landmark_loss is not None:
+            loss = loss + self.hparams.landmark_weight * landmark_loss[0]
         n = len(x)
         self.log(f"{stage}_loss", loss, batch_size=n, prog_bar=True, on_step=False, on_epoch=True)
         if stage == "train":  # per-step logging is most of the cost of a step this small: the loss only
@@ -199,8 +199,8 @@ class SurrogateMLP(L.LightningModule):
         logs = {f"{stage}_mse": reg, f"{stage}_bce": bce, f"{stage}_stability_acc": acc}
         for i, name in enumerate(self.targets):
             logs[f"{stage}_mae_{name}"] = mae[i]
-        if lm is not None:
-            logs[f"{stage}_landmark_mse"] = lm[0]
+        if landmark_loss is not None:
+            logs[f"{stage}_landmark_mse"] = landmark_loss[0]
         self.log_dict(logs, batch_size=n, prog_bar=False, on_step=False, on_epoch=True)
         return loss
 

@@ -272,7 +272,7 @@ def _design_table(dm, ids) -> dict:
     return {p: cols[p][first] for p in dm.inputs if p not in BRANCH_COORDINATES}
 
 
-S_MATCH = 0.1  # in branch_frac: a predicted state this close to a dataset point is that point's
+STATE_MATCH_TOL = 0.1  # in branch_frac: a predicted state this close to a dataset point is that point's
 
 
 def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:
@@ -295,14 +295,14 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
         k = cols["branch_kind"][m] == kind
         res[f"mae_min_spacing_nm_{kind}"] = float(ds_err[k].mean())
     # through the TP inversion: of the predicted states at the point's TP on its branch,
-    # the one nearest its position, if within S_MATCH of it (a state the surrogate does not
+    # the one nearest its position, if within STATE_MATCH_TOL of it (a state the surrogate does not
     # find counts as missed -- not as the error of another state on the same branch at that
     # TP, e.g. the flying branch's start for a point on its unstable tail).  Over the solver
     # states a user can ask about: those at TP >= 0 (the unstable tail can dip below 0).
     q = cols["tp_nm"][m] >= 0
     st = sur.predict({c: cols[c][m][q] for c in sur.design_parameters}, cols["tp_nm"][m][q])
     ds = np.abs(st["s"] - cols["branch_frac"][m][q][:, None])
-    cand = np.where((st["branch"] == br[q][:, None]) & (ds <= S_MATCH), ds, np.inf)
+    cand = np.where((st["branch"] == br[q][:, None]) & (ds <= STATE_MATCH_TOL), ds, np.inf)
     j = cand.argmin(1)
     found = np.isfinite(cand.min(1))
     pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
