@@ -4,10 +4,12 @@ owns, and the solves, sweeps and boundary searches on it.
 
 A :class:`Case` is frozen: a different setup is a different case
 (:meth:`Case.replace`).  Its model (:class:`physics.reynolds.ReynoldsModel`) and interface
-force tables are built once, on first use, and shared by every solve on the case; the
-keyword functions (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
-...) remain as conveniences and reach the same model.  Design spaces make one case per
-design (:func:`physics.dataset.design_case`).
+force tables are built on first use and kept with the case.  Its solves still go through
+the keyword functions (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
+...), which find the same model in :func:`physics.equilibrium.get_model`'s small cache (a
+model that has left that cache is rebuilt, with the same result); moving the drivers onto
+the case is the next step.  Design spaces make one case per design
+(:func:`physics.dataset.design_case`).
 """
 
 from __future__ import annotations
