@@ -388,11 +388,14 @@ def design_case(space: DesignSpace, design: dict, slider=None):
 def full_inputs(space: DesignSpace, design: dict, slider=None) -> dict:
     """Every design parameter's value for a design (fixed, sampled or default); ``slider``:
     the space's slider, already loaded."""
-    case = design_case(space, design, slider)
-    cond, ip, steep = case.conditions, case.interface, case.profile
-    return {"lube_nm": ip.lube_thickness_m * 1e9, "steepness": steep, "sigma_nm": ip.sigma_m * 1e9,
-            "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
+    return case_inputs(design_case(space, design, slider))
 
+
+def case_inputs(case) -> dict:
+    """Every design parameter's value of a design's case (:func:`design_case`)."""
+    cond, ip = case.conditions, case.interface
+    return {"lube_nm": ip.lube_thickness_m * 1e9, "steepness": case.profile, "sigma_nm": ip.sigma_m * 1e9,
+            "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
 
 
 def trace_design(space_dict: dict, design: dict) -> dict:
@@ -401,12 +404,12 @@ def trace_design(space_dict: dict, design: dict) -> dict:
     ``converged`` False and its message, and the result's ``failed`` holds the message."""
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
-    inputs = full_inputs(space, design)
-    base = {"design_id": int(design["design_id"]), **inputs}
+    case = design_case(space, design)  # one slider load and one model per design
+    base = {"design_id": int(design["design_id"]), **case_inputs(case)}
     points, bounds = [], []
     failed = ""
     try:
-        tr = design_case(space, design).trace(tuple(space.parameters["tp_nm"]))
+        tr = case.trace(tuple(space.parameters["tp_nm"]))
         for b_idx, (kind, br) in enumerate(tr.branches()):
             bid = int(design["design_id"]) * 8 + b_idx
             s = 0.0
