@@ -1,10 +1,10 @@
 """Reference physics solver for TFC sliders at a lubricated rough disk.
 
 Data flow: slider geometry (``slider``) -> grid (``grid``) -> spacing -> air bearing
-(``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) ->
-equilibrium and stiffness (``equilibrium``) -> sweeps through folds (``continuation``, on the
-generic engine ``arclength``) -> one setup as one object (``case``) ->
-the published study (``study``).
+(``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) -> one
+setup as one object, owning its discretization (``case``) -> equilibrium and stiffness
+(``equilibrium``) -> sweeps through folds (``continuation``, on the generic engine
+``arclength``) -> the published study (``study``) and design spaces (``dataset``).
 """
 
 from . import slip

@@ -1,14 +1,19 @@
 """One solver setup as one object: a slider, its operating conditions, the grid, the
 protrusion profile and the interface, with the discretization and interface tables it
-owns, and the solves, sweeps and boundary searches on it.
+owns.
 
-A :class:`Case` is frozen: a different setup is a different case
-(:meth:`Case.replace`).  Its model (:class:`physics.reynolds.ReynoldsModel`) and interface
-force tables are built on first use and kept with the case.  Its solves still go through
-the keyword functions (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
-...), which find the same model in :func:`physics.equilibrium.get_model`'s small cache (a
-model that has left that cache is rebuilt, with the same result); moving the drivers onto
-the case is the next step.  Design spaces make one case per design
+A :class:`Case` is frozen: a different setup is a different case (:meth:`Case.replace`).
+Its model (:class:`physics.reynolds.ReynoldsModel`) is built on first use and kept with
+the case; its interface force tables are kept with the model
+(:func:`physics.quadrature.interface_forces`), so a case that differs only in its
+interface shares the model.  The solvers take a case: :func:`physics.equilibrium.solve_case`
+and :func:`~physics.equilibrium.pressure_case`, :func:`physics.continuation.sweep_case`,
+:func:`~physics.continuation.trace_case`, :func:`~physics.continuation.locate_case` and
+:func:`~physics.continuation.jump_case`.  The case's own methods call them (they are
+imported when called: those modules come after this one in the data flow), and so do the
+keyword forms users call (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
+...), through :func:`keyword_case`, which keeps the last few cases so that a loop of keyword
+calls on one slider builds its model once.  Design spaces make one case per design
 (:func:`physics.dataset.design_case`).
 """
 
@@ -16,28 +21,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
-from .continuation import (
-    Branch,
-    BranchSet,
-    ContinuationSettings,
-    LocalBoundaries,
-    locate_boundaries,
-    sweep_protrusion,
-    trace_branches,
-)
-from .equilibrium import (
-    Equilibrium,
-    SolverSettings,
-    SolverState,
-    get_interface,
-    get_model,
-    solve_equilibrium,
-    solve_pressure,
-)
 from .grid import GridSettings
 from .interface import InterfaceParams
+from .quadrature import interface_forces
 from .reynolds import ReynoldsModel
 from .slider import Conditions, Slider
 
@@ -67,50 +55,79 @@ class Case:
             raise TypeError(f"interface must be physics.InterfaceParams or None, got {type(self.interface).__name__}")
 
     def replace(self, **changes) -> Case:
-        """The same case with ``changes`` (a new case: new model when the geometry changes)."""
-        return dataclasses.replace(self, **changes)
-
-    @property
-    def _kw(self) -> dict:
-        return dict(conditions=self.conditions, grid=self.grid, profile=self.profile)
+        """The same case with ``changes``: a new case, with a new model unless only the
+        interface changes."""
+        new = dataclasses.replace(self, **changes)
+        if set(changes) <= {"interface"} and "model" in self.__dict__:
+            new.__dict__["model"] = self.__dict__["model"]
+        return new
 
     @cached_property
     def model(self) -> ReynoldsModel:
         """The discretization (grid, flux pieces, spacing coefficients) of this case."""
-        return get_model(self.slider, self.conditions, self.grid, self.profile)
+        shape = None
+        if self.slider.protrusion is not None or callable(self.profile):
+            shape = self.slider.protrusion_map(self.profile)
+        return ReynoldsModel(self.slider, self.conditions, self.grid, protrusion=shape)
 
     @property
     def interface_forces(self):
         """The interface force tables of this case's model (None without an interface)."""
-        return get_interface(self.model, self.interface)
+        return interface_forces(self.model, self.interface)
 
-    def solve(self, protrusion_nm: float = 0.0, start: Equilibrium | SolverState | None = None,
-              settings: SolverSettings | None = None) -> Equilibrium:
+    # -- the solvers on this case (physics.equilibrium, physics.continuation) ----------
+    def solve(self, protrusion_nm: float = 0.0, start=None, settings=None):
         """The equilibrium at TP = ``protrusion_nm`` (:func:`physics.solve_equilibrium`)."""
-        return solve_equilibrium(self.slider, protrusion_nm=protrusion_nm, interface=self.interface, start=start,
-                                 settings=settings, **self._kw)
+        from .equilibrium import solve_case
+
+        return solve_case(self, protrusion_nm, start, settings)
 
     def pressure(self, h_te_nm: float, pitch_urad: float, roll_urad: float, protrusion_nm: float = 0.0,
-                 settings: SolverSettings | None = None):
+                 settings=None, start=None):
         """The air-bearing pressure at a fixed attitude (:func:`physics.solve_pressure`)."""
-        return solve_pressure(self.slider, h_te_nm, pitch_urad, roll_urad, protrusion_nm=protrusion_nm,
-                              settings=settings, **self._kw)
+        from .equilibrium import pressure_case
 
-    def sweep(self, tp_nm=(0.0, 20.0), start: Equilibrium | None = None,
-              settings: ContinuationSettings | None = None, solver: SolverSettings | None = None,
-              progress=False, max_boundaries: int | None = None) -> Branch:
+        return pressure_case(self, h_te_nm, pitch_urad, roll_urad, protrusion_nm, settings, start)
+
+    def sweep(self, tp_nm=(0.0, 20.0), start=None, settings=None, solver=None, progress=False,
+              max_boundaries: int | None = None):
         """One branch through folds (:func:`physics.sweep_protrusion`)."""
-        return sweep_protrusion(self.slider, tp_nm, interface=self.interface, start=start, settings=settings,
-                                solver=solver, progress=progress, max_boundaries=max_boundaries, **self._kw)
+        from .continuation import sweep_case
 
-    def trace(self, tp_nm=(0.0, 45.0), settings: ContinuationSettings | None = None) -> BranchSet:
+        return sweep_case(self, tp_nm, start, settings, solver, progress, max_boundaries)
+
+    def trace(self, tp_nm=(0.0, 45.0), settings=None):
         """The flying branch through its fold and the contact branch
         (:func:`physics.trace_branches`)."""
-        return trace_branches(self.slider, tp_nm, interface=self.interface, settings=settings, **self._kw)
+        from .continuation import trace_case
 
-    def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
-               settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
-               chain_step_nm: float = 5.0) -> LocalBoundaries:
+        return trace_case(self, tp_nm, settings)
+
+    def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0), settings=None,
+               margin_nm: float = 1.0, chain_step_nm: float = 5.0):
         """The onset and end near guesses (:func:`physics.locate_boundaries`)."""
-        return locate_boundaries(self.slider, onset_guess, end_guess, tp_nm, interface=self.interface,
-                                 settings=settings, margin_nm=margin_nm, chain_step_nm=chain_step_nm, **self._kw)
+        from .continuation import locate_case
+
+        return locate_case(self, onset_guess, end_guess, tp_nm, settings, margin_nm, chain_step_nm)
+
+
+@lru_cache(maxsize=4)  # bounded: holds its sliders (and their models) until pushed out
+def _air_case(slider, conditions, grid, profile) -> Case:
+    return Case(slider, conditions, grid, profile)
+
+
+def keyword_case(slider, conditions=None, grid=None, profile="B", interface=None) -> Case:
+    """The case of a keyword call (``solve_equilibrium(slider, conditions, grid, ...)``).
+
+    The last four setups (slider object, conditions, grid, profile) are kept, so repeated
+    keyword calls on one slider share its model; cases differing only in the interface
+    share it too (:meth:`Case.replace`)."""
+    if not isinstance(slider, Slider):
+        raise TypeError(f"slider must be a physics.Slider, got {type(slider).__name__}")
+    conditions = conditions or slider.conditions
+    grid = grid or GridSettings()
+    try:
+        base = _air_case(slider, conditions, grid, profile)
+    except TypeError:  # an unhashable profile: a case of its own (it raises if invalid)
+        base = Case(slider, conditions, grid, profile)
+    return base if interface is None else base.replace(interface=interface)

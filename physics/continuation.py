@@ -6,9 +6,11 @@ continuation in TP stops or jumps there; the generic engine of :mod:`physics.arc
 follows the branch in the scaled coordinates u = (h_te, L pitch, B roll, TP) / 10 nm.
 This module is the slider's side of its contract (:class:`_SliderProblem`: the tangent
 from the same bordered factorization the Newton corrector uses, pressure eliminated) and
-the drivers: :func:`sweep_protrusion` (one branch), :func:`trace_branches` (a design's
-flying branch through its fold and the contact branch it jumps to) and
-:func:`locate_boundaries` (the onset and end near guesses).
+the drivers, each on a :class:`physics.Case` with a keyword form for a slider:
+:func:`sweep_case` / :func:`sweep_protrusion` (one branch), :func:`trace_case` /
+:func:`trace_branches` (a design's flying branch through its fold and the contact branch
+it jumps to), :func:`jump_case` / :func:`jump_to_contact` (onto that contact branch) and
+:func:`locate_case` / :func:`locate_boundaries` (the onset and end near guesses).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .arclength import Boundary, ContinuationSettings, Status, continue_branch, first_loss
+from .case import Case, keyword_case
 from .equilibrium import (
     NM,
     Equilibrium,
@@ -27,15 +30,14 @@ from .equilibrium import (
     SolverSettings,
     _var_scale,
     build_equilibrium,
-    get_interface,
-    get_model,
     newton,
     sensitivity,
-    solve_equilibrium,
+    solve_case,
 )
 
 __all__ = ["Boundary", "Branch", "BranchSet", "ContinuationSettings", "LocalBoundaries", "Status",
-           "first_loss", "jump_to_contact", "locate_boundaries", "sweep_protrusion", "trace_branches"]
+           "first_loss", "jump_case", "jump_to_contact", "locate_boundaries", "locate_case", "sweep_case",
+           "sweep_protrusion", "trace_branches", "trace_case"]
 
 
 @dataclass
@@ -102,8 +104,8 @@ class _SliderProblem:
 
     FREE = (0, 1, 2, 3)
 
-    def __init__(self, model, conditions, extra, settings: SolverSettings, max_iter: int):
-        self.model, self.conditions, self.extra = model, conditions, extra
+    def __init__(self, model, conditions, interface_forces, settings: SolverSettings, max_iter: int):
+        self.model, self.conditions, self.interface_forces = model, conditions, interface_forces
         self.scale = _var_scale(model)
         self.settings = SolverSettings(tol=settings.tol, max_iter=max_iter,
                                        reuse_factorization=settings.reuse_factorization)
@@ -144,14 +146,14 @@ class _SliderProblem:
         nr = state[0]
         dp = (sensitivity(nr)[1][:, list(self.FREE)] * self.scale) @ (u_pred - self.u(state))
         v0 = u_pred * self.scale
-        res = newton(self.model, nr.p_int + dp, v0, self.FREE, self.conditions, self.settings, self.extra,
+        res = newton(self.model, nr.p_int + dp, v0, self.FREE, self.conditions, self.settings, self.interface_forces,
                      constraint=(t, u_pred))
         if not res.converged:
             return None, res.iterations
         return self._wrap(res), res.iterations
 
     def _wrap(self, res):
-        return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.extra)
+        return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.interface_forces)
 
     def at_param(self, state, tp_nm):
         """The equilibrium at TP = ``tp_nm`` near ``state``: the first-order predictor along
@@ -168,7 +170,7 @@ class _SliderProblem:
             except np.linalg.LinAlgError:  # at a fold: no predictor
                 pass
         v0[3] = tp_nm * NM
-        res = newton(self.model, p0, v0, (0, 1, 2), self.conditions, self.settings, self.extra)
+        res = newton(self.model, p0, v0, (0, 1, 2), self.conditions, self.settings, self.interface_forces)
         return self._wrap(res) if res.converged else None
 
 
@@ -190,20 +192,25 @@ def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", con
     point is a cold start (:func:`physics.solve_equilibrium`: the flying state at
     ``tp_nm[0]`` where it exists, else the state in solid contact).
     """
+    return sweep_case(keyword_case(slider, conditions, grid, profile, interface), tp_nm, start, settings, solver,
+                      progress, max_boundaries)
+
+
+def sweep_case(case: Case, tp_nm=(0.0, 20.0), start: Equilibrium | None = None,
+               settings: ContinuationSettings | None = None, solver: SolverSettings | None = None,
+               progress: bool | Callable = False, max_boundaries: int | None = None) -> Branch:
+    """:func:`sweep_protrusion` on a :class:`physics.Case`."""
     settings = settings or ContinuationSettings()
     solver = solver or SolverSettings()
-    conditions = conditions or slider.conditions
     t0, t1 = (float(v) for v in tp_nm)
     if not (math.isfinite(t0) and math.isfinite(t1)) or t0 == t1:
         raise ValueError(f"tp_nm must be two different finite values, got {tp_nm!r}")
-    eq0 = solve_equilibrium(slider, conditions, grid, protrusion_nm=t0, profile=profile, interface=interface,
-                            start=start, settings=solver)
+    eq0 = solve_case(case, t0, start, solver)
     if not eq0.converged:
         return Branch([eq0], [], False, f"no equilibrium at the start TP = {t0} nm: {eq0.message}",
                       status=Status.NO_START)
-    model = get_model(slider, conditions, grid, profile)
-    extra = get_interface(model, interface)
-    problem = _SliderProblem(model, conditions, extra, solver, settings.max_corrector_iterations)
+    problem = _SliderProblem(case.model, case.conditions, case.interface_forces, solver,
+                             settings.max_corrector_iterations)
     # re-solve the start on the continuation's own footing (keeps its factorization)
     st0 = eq0.state
     first = problem.at_param((NewtonResult(st0.p.copy(), st0.v.copy(), True, 0, 0, ""), eq0), t0)
@@ -239,10 +246,14 @@ def jump_to_contact(slider, fold_eq, tp_nm, interface, profile="B", conditions=N
     """The state the slider jumps to past a fold: an equilibrium at ``tp_nm`` found by
     pushing the fold state into the disk (its spacing lowered by d* + push) and letting
     Newton settle.  Returns a stable equilibrium well below the fold's d*, or None."""
+    return jump_case(keyword_case(slider, conditions, grid, profile, interface), fold_eq, tp_nm, pushes_nm)
+
+
+def jump_case(case: Case, fold_eq, tp_nm, pushes_nm=(0.5, 1.0, 0.25, 1.5)):
+    """:func:`jump_to_contact` on a :class:`physics.Case`."""
     for push in pushes_nm:
         st = fold_eq.state.moved(-(fold_eq.min_spacing_nm + push) * NM)
-        eq = solve_equilibrium(slider, conditions, grid, protrusion_nm=tp_nm, profile=profile, interface=interface,
-                               start=st)
+        eq = solve_case(case, tp_nm, st)
         if eq.converged and eq.stable and eq.min_spacing_nm < fold_eq.min_spacing_nm - 0.5:
             return eq
     return None
@@ -273,22 +284,26 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
     :func:`physics.solve_equilibrium`); a range that begins past the fold, where no flying
     state exists, starts on the contact branch (its points have d* < 0) and has no onset.
     If even that first point has no equilibrium, ``flying`` is a failed Branch saying why."""
-    kw = dict(interface=interface, profile=profile, conditions=conditions, grid=grid, settings=settings)
+    return trace_case(keyword_case(slider, conditions, grid, profile, interface), tp_nm, settings)
+
+
+def trace_case(case: Case, tp_nm=(0.0, 45.0), settings: ContinuationSettings | None = None) -> BranchSet:
+    """:func:`trace_branches` on a :class:`physics.Case`."""
     t0, t1 = tp_nm
-    flying = sweep_protrusion(slider, (t0, t1), **kw)
+    flying = sweep_case(case, (t0, t1), settings=settings)
     out = BranchSet(flying)
-    if flying.first_loss is None or interface is None:
+    if flying.first_loss is None or case.interface is None:
         return out
     out.onset = flying.first_loss
     tp_jump = out.onset.tp_nm + 0.02
-    jump = jump_to_contact(slider, out.onset.point, tp_jump, interface, profile, conditions, grid)
+    jump = jump_case(case, out.onset.point, tp_jump)
     if jump is None:
         out.jump = None
         return out
     out.jump = {"tp_nm": tp_jump, "from_min_spacing_nm": out.onset.min_spacing_nm,
                 "to_min_spacing_nm": jump.min_spacing_nm}
-    out.contact_up = sweep_protrusion(slider, (tp_jump, t1), start=jump, **kw)
-    out.contact_down = sweep_protrusion(slider, (tp_jump, t0), start=jump, max_boundaries=1, **kw)
+    out.contact_up = sweep_case(case, (tp_jump, t1), start=jump, settings=settings)
+    out.contact_down = sweep_case(case, (tp_jump, t0), start=jump, settings=settings, max_boundaries=1)
     out.end = out.contact_down.first_loss
     return out
 
@@ -331,10 +346,17 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
     last good state, so the answer is the solver's whatever the guess; only the cost
     depends on it.
     """
+    return locate_case(keyword_case(slider, conditions, grid, profile, interface), onset_guess, end_guess, tp_nm,
+                       settings, margin_nm, chain_step_nm)
+
+
+def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
+                settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
+                chain_step_nm: float = 5.0) -> LocalBoundaries:
+    """:func:`locate_boundaries` on a :class:`physics.Case`."""
     import time
 
     settings = settings or ContinuationSettings()
-    kw = dict(interface=interface, profile=profile, conditions=conditions, grid=grid)
     t_start, t_stop = (float(v) for v in tp_nm)
     out = LocalBoundaries()
     t0 = time.perf_counter()
@@ -347,8 +369,7 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
         """Warm-started solves from eq toward TP = target; the last state on the branch."""
         n = max(1, math.ceil(abs(target - eq.protrusion_nm) / chain_step_nm))
         for tp in np.linspace(eq.protrusion_nm, target, n + 1)[1:]:
-            nxt = solve_equilibrium(slider, conditions, grid, protrusion_nm=float(tp), profile=profile,
-                                    interface=interface, start=eq)
+            nxt = solve_case(case, float(tp), eq)
             out.equilibria += 1
             if not (nxt.converged and nxt.stable and on_branch(nxt)):
                 out.messages.append(f"chained start stopped before TP = {tp:.3f} nm")
@@ -359,13 +380,13 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
     def follow(name, eq, stop):
         if abs(stop - eq.protrusion_nm) < 1e-9:  # the start is already at the range's end: nothing to follow
             return None, Branch([eq], [], True, f"the start is at the end of the range (TP = {stop} nm)")
-        br = sweep_protrusion(slider, (eq.protrusion_nm, stop), start=eq, settings=settings, max_boundaries=1, **kw)
+        br = sweep_case(case, (eq.protrusion_nm, stop), start=eq, settings=settings, max_boundaries=1)
         out.pieces[name] = br
         out.equilibria += len(br.points)
         return br.first_loss, br
 
     # -- onset: the stable flying state carried up to below the guess, then the branch ----
-    base = solve_equilibrium(slider, conditions, grid, protrusion_nm=t_start, profile=profile, interface=interface)
+    base = solve_case(case, t_start)
     out.equilibria += 1
     if not (base.converged and base.stable):
         out.messages.append(f"no stable flying equilibrium at TP = {t_start} nm: {base.message}")
@@ -377,12 +398,12 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
         out.messages.append(f"no onset above TP = {start.protrusion_nm:.3f} nm: {fly.message}")
         return finish()
     out.messages.append(f"onset: flying branch followed from TP = {start.protrusion_nm:.3f} nm")
-    if end_guess is None or interface is None:
+    if end_guess is None or case.interface is None:
         return finish()
 
     # -- end: jump to contact, carried down to above the guess, then down the branch -----
     tp_jump = out.onset.tp_nm + 0.02
-    jump = jump_to_contact(slider, out.onset.point, tp_jump, interface, profile, conditions, grid)
+    jump = jump_case(case, out.onset.point, tp_jump)
     out.equilibria += 1
     if jump is None:
         out.messages.append("no stable contact state found past the onset")

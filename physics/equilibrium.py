@@ -22,8 +22,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from .case import Case, keyword_case
 from .grid import GridSettings
-from .quadrature import InterfaceForces, IntermolecularForces, SurfaceQuadrature
+from .quadrature import intermolecular_forces
 from .reynolds import AIR_FLOOR_M, H_REF, N_VARS, ReynoldsModel
 
 NM, URAD = 1e-9, 1e-6
@@ -69,25 +70,10 @@ class PressureResult(PressureField):
 
 
 # ---------------------------------------------------------------------------------------
-_MODEL_CACHE: dict = {}
-
-
 def get_model(slider, conditions=None, grid=None, profile="B") -> ReynoldsModel:
-    """A (cached) :class:`ReynoldsModel` for this slider, conditions, grid and profile."""
-    conditions = conditions or slider.conditions
-    grid = grid or GridSettings()
-    key = (id(slider), conditions, grid, profile if not callable(profile) else id(profile))
-    hit = _MODEL_CACHE.get(key)
-    if hit is not None and hit[0] is slider:
-        return hit[1]
-    shape = None
-    if slider.protrusion is not None or callable(profile):
-        shape = slider.protrusion_map(profile)
-    model = ReynoldsModel(slider, conditions, grid, protrusion=shape)
-    if len(_MODEL_CACHE) >= 4:  # bounded: a dataset worker meets a new design every few seconds
-        _MODEL_CACHE.pop(next(iter(_MODEL_CACHE)))
-    _MODEL_CACHE[key] = (slider, model)
-    return model
+    """The :class:`ReynoldsModel` of the keyword forms' case for this setup
+    (:func:`physics.case.keyword_case`)."""
+    return keyword_case(slider, conditions, grid, profile).model
 
 
 def _step_limit(model: ReynoldsModel, P, dP, v, dv) -> float:
@@ -117,13 +103,14 @@ class _Balance:
     G_P: np.ndarray
     G_v: np.ndarray
     shear: np.ndarray
-    extra: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)  # the terms' force components (N) and torques
 
 
-def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) -> _Balance:
+def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, interface_forces=None) -> _Balance:
     """Net force and torques about the pivot, nondimensional, incl. shear, static
     torques, load, CML's intermolecular force when ``conditions`` set it (``imf_a_j``,
-    ``imf_b_jm6``) and the optional ``extra(v) -> (G, G_v, info)`` (interface forces)."""
+    ``imf_b_jm6``) and the optional ``interface_forces`` (adhesion, contact and friction:
+    :class:`physics.quadrature.InterfaceForces`, called as ``(v) -> (G, G_v, info)``)."""
     pa, L, B = model.pa, model.L, model.B
     T = model.slider.thickness_m
     sh, sh_P, sh_v = model.shear(p_int, v, jacobian=ev.R_P is not None)
@@ -144,9 +131,9 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
         G_v[1] += -T * sh_v[0] / scale[1]
         G_v[2] += -T * sh_v[1] / scale[2]
     info = {}
-    terms = [extra] if extra is not None else []
+    terms = [interface_forces] if interface_forces is not None else []
     if conditions.imf_a_j or conditions.imf_b_jm6:
-        terms.append(_intermolecular(model, conditions))
+        terms.append(intermolecular_forces(model, conditions))
     for term in terms:
         g, g_v, more = term(v)
         info.update(more)
@@ -154,25 +141,6 @@ def force_balance(model: ReynoldsModel, ev, p_int, v, conditions, extra=None) ->
         if G_v is not None:
             G_v = G_v + g_v / scale[:, None]
     return _Balance(G, G_P, G_v, sh, info)
-
-
-def _derived(model: ReynoldsModel, key, build):
-    """``model.derived[key]``, built by ``build()`` the first time."""
-    if key not in model.derived:
-        model.derived[key] = build()
-    return model.derived[key]
-
-
-def _surface_quadrature(model: ReynoldsModel) -> SurfaceQuadrature:
-    """The model's :class:`SurfaceQuadrature`, shared by its surface forces."""
-    return _derived(model, "surface quadrature", lambda: SurfaceQuadrature.build(model))
-
-
-def _intermolecular(model: ReynoldsModel, conditions):
-    """The model's :class:`IntermolecularForces` for ``conditions``."""
-    key = (conditions.imf_a_j, conditions.imf_b_jm6)
-    return _derived(model, ("intermolecular", key),
-                    lambda: IntermolecularForces(model, *key, quadrature=_surface_quadrature(model)))
 
 
 def body_spacing(model: ReynoldsModel, v) -> float:
@@ -199,7 +167,7 @@ class NewtonResult:
 
 
 def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
-           settings: SolverSettings, extra=None, pressure_first: float | None = None,
+           settings: SolverSettings, interface_forces=None, pressure_first: float | None = None,
            crash_spacing: float | None = None, constraint=None) -> NewtonResult:
     """Damped Newton on R(P, v) = 0 and, for the ``free`` entries of v, the force balance.
 
@@ -231,11 +199,11 @@ def newton(model: ReynoldsModel, p_int, v, free: tuple[int, ...], conditions,
     crashed = 0
     for it in range(1, settings.max_iter + 1):
         ev = model.evaluate(p, v, jacobian=not reuse)
-        bal = force_balance(model, ev, p, v, conditions, extra) if free else None
+        bal = force_balance(model, ev, p, v, conditions, interface_forces) if free else None
         if reuse and free and last_bal is None:
             reuse = False
             ev = model.evaluate(p, v)
-            bal = force_balance(model, ev, p, v, conditions, extra)
+            bal = force_balance(model, ev, p, v, conditions, interface_forces)
         if not reuse:
             try:
                 lu = spla.splu(ev.R_P, permc_spec="COLAMD")
@@ -326,11 +294,18 @@ def solve_pressure(slider, h_te_nm: float, pitch_urad: float, roll_urad: float,
     slider surface touches or cuts the disk (spacing <= 0 anywhere), since the air bearing
     alone is meaningless there.
     """
+    return pressure_case(keyword_case(slider, conditions, grid, profile), h_te_nm, pitch_urad, roll_urad,
+                         protrusion_nm, settings, start)
+
+
+def pressure_case(case: Case, h_te_nm: float, pitch_urad: float, roll_urad: float, protrusion_nm: float = 0.0,
+                  settings: SolverSettings | None = None, start: PressureResult | None = None) -> PressureResult:
+    """:func:`solve_pressure` on a :class:`physics.Case` (its interface is not used)."""
     _validate_attitude(h_te_nm, pitch_urad, roll_urad)
     _check_profile_tp(protrusion_nm)
-    conditions = conditions or slider.conditions
+    conditions = case.conditions
     settings = settings or SolverSettings()
-    model = get_model(slider, conditions, grid, profile)
+    model = case.model
     v = np.array([h_te_nm * NM, pitch_urad * URAD, roll_urad * URAD, protrusion_nm * NM])
     h = model.node_spacing(v)
     if h_te_nm <= 0 or h.min() <= 0:
@@ -441,7 +416,7 @@ class Equilibrium:
     _p: np.ndarray = field(repr=False, default=None)
     _v: np.ndarray = field(repr=False, default=None)
     _conditions: object = field(repr=False, default=None)
-    _extra: object = field(repr=False, default=None)
+    _interface_forces: object = field(repr=False, default=None)
 
     def disturbance(self, fraction: float = 0.02, n: int = 21) -> "Disturbance":
         """Net vertical force (N) versus a spacing disturbance at fixed pitch and roll
@@ -463,7 +438,7 @@ class Equilibrium:
             nr = newton(model, self._p, v, (), cond, SolverSettings())
             if nr.converged:
                 ev = model.evaluate(nr.p_int, nr.v, jacobian=False)
-                force[k] = force_balance(model, ev, nr.p_int, nr.v, cond, self._extra).G[0] * scale
+                force[k] = force_balance(model, ev, nr.p_int, nr.v, cond, self._interface_forces).G[0] * scale
                 ok[k] = True
         return Disturbance(fraction=eps, delta_nm=eps * self.h_te_nm, net_force_n=force, converged=ok)
 
@@ -603,23 +578,23 @@ def default_start(slider, model: ReynoldsModel | None = None, protrusion_nm: flo
     return q
 
 
-def _contact_start(model: ReynoldsModel, extra, tp_m: float) -> np.ndarray:
+def _contact_start(model: ReynoldsModel, interface_forces, tp_m: float) -> np.ndarray:
     """Cold-start attitude in solid contact: the nominal pitch, the protrusion one roughness
     sigma into the asperities (the stable contact states of the study lie around there)."""
     q = np.array([NOMINAL_CLEARANCE_M, _START_PITCH, 0.0])
-    d = extra.min_spacing(np.append(q, tp_m))
-    q[0] += -extra.params.sigma_m - d
+    d = interface_forces.min_spacing(np.append(q, tp_m))
+    q[0] += -interface_forces.params.sigma_m - d
     return q
 
 
-def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float, extra=None) -> Equilibrium:
+def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float, interface_forces=None) -> Equilibrium:
     """The :class:`Equilibrium` of a Newton result.  Never raises for a result that did not
     converge (whatever phase it stopped in): that one comes back with ``converged`` False,
     its message, and NaN stiffness and eigenvalues."""
     pa, L, B = model.pa, model.L, model.B
     p, v = nr.p_int, nr.v
     ev = model.evaluate(p, v, jacobian=False)
-    bal = force_balance(model, ev, p, v, conditions, extra)
+    bal = force_balance(model, ev, p, v, conditions, interface_forces)
     sh = bal.shear
     T = model.slider.thickness_m
     forces = {"air_bearing": float(ev.W[0] * pa * L * B), "air_shear_x": float(sh[0]),
@@ -629,13 +604,13 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
                "air_shear_pitch": float(-T * sh[0]), "air_shear_roll": float(-T * sh[1]),
                "static_pitch": conditions.pitch_static_torque_n_m,
                "static_roll": conditions.roll_static_torque_n_m}
-    for k, val in bal.extra.items():
+    for k, val in bal.info.items():
         (torques if k.endswith(("_pitch", "_roll")) else forces)[k] = float(val)
     forces["net_vertical"] = float(bal.G[0] * pa * L * B)
     K, eig, det, smin, stable = _stiffness(model, nr)
     dmin = float(model.node_spacing(v).min())
-    if extra is not None:
-        dmin = min(dmin, extra.min_spacing(v))
+    if interface_forces is not None:
+        dmin = min(dmin, interface_forces.min_spacing(v))
     tx, ty = model.slider.transducer_m
     h_t = (v[0] + v[1] * (L - tx) - v[2] * (ty - B / 2)
            + float(model.slider.recess(np.array(tx), np.array(ty)))
@@ -646,22 +621,14 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
         forces=forces, torques=torques, stiffness=K, eigenvalues=eig, det_k=det,
         min_sym_eigenvalue=smin, stable=stable and nr.converged, converged=nr.converged,
         iterations=nr.iterations, factorizations=nr.factorizations, message=nr.message,
-        _model=model, _p=p, _v=v, _conditions=conditions, _extra=extra)
+        _model=model, _p=p, _v=v, _conditions=conditions, _interface_forces=interface_forces)
 
 
-def get_interface(model: ReynoldsModel, params):
-    """Cached :class:`InterfaceForces` for a model and interface parameters (or None)."""
-    if params is None:
-        return None
-    return _derived(model, ("interface", params),
-                    lambda: InterfaceForces(model, params, quadrature=_surface_quadrature(model)))
-
-
-def _tangent_predict(model, p, v, tp_new, conditions, extra):
+def _tangent_predict(model, p, v, tp_new, conditions, interface_forces):
     """(p, v) moved to TP = ``tp_new`` along the tangent d(P, q)/dTP of the equilibrium
     branch at (p, v).  Falls back to (p, v) with the new TP if the point is singular."""
     ev = model.evaluate(p, v)
-    bal = force_balance(model, ev, p, v, conditions, extra)
+    bal = force_balance(model, ev, p, v, conditions, interface_forces)
     v_new = v.copy()
     v_new[3] = tp_new
     try:
@@ -708,15 +675,15 @@ _HOMOTOPY_MAX_ITER = 12  # per warm-started homotopy step (they take ~4)
 _HOMOTOPY_MAX_FAILURES = 3  # failed steps (each halves the step) before the homotopy gives up
 
 
-def _on_flying_branch(model, nr: NewtonResult, extra) -> bool:
+def _on_flying_branch(model, nr: NewtonResult, interface_forces) -> bool:
     """A flying state: converged, and with interfacial forces also stable and out of solid
     contact (d* > 0; the contact branch has d* < 0).  On air alone any converged state."""
     if not nr.converged:
         return False
-    return extra is None or (_stiffness(model, nr)[4] and extra.min_spacing(nr.v) > 0)
+    return interface_forces is None or (_stiffness(model, nr)[4] and interface_forces.min_spacing(nr.v) > 0)
 
 
-def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extra, tp_m: float,
+def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, interface_forces, tp_m: float,
                 crash: float | None) -> NewtonResult:
     """The cold start of :func:`solve_equilibrium` at TP = ``tp_m`` (m): the NewtonResult to
     report, its iterations and factorizations summed over every attempt."""
@@ -724,7 +691,7 @@ def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extr
     capped = replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
 
     def run(p0, v0, s, pressure_first=None):
-        nr = newton(model, p0, v0, (0, 1, 2), conditions, s, extra, pressure_first=pressure_first,
+        nr = newton(model, p0, v0, (0, 1, 2), conditions, s, interface_forces, pressure_first=pressure_first,
                     crash_spacing=crash)
         _air_floor_verdict(model, conditions, nr, crash)
         cost[0] += nr.iterations
@@ -737,17 +704,17 @@ def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extr
     def homotopy():
         """Warm-started steps in TP from the heater-off flying state: (result, why it stopped)."""
         cur = cold(default_start(model.slider, model, 0.0), 0.0, settings)
-        if not _on_flying_branch(model, cur, extra):
+        if not _on_flying_branch(model, cur, interface_forces):
             return cur, f"no flying state at TP = 0 to start from ({cur.message})"
         step = tp_m / max(1, math.ceil(abs(tp_m) / (_HOMOTOPY_STEP_NM * NM)))
         s = replace(settings, max_iter=min(settings.max_iter, _HOMOTOPY_MAX_ITER))
         failures = 0
         while cur.v[3] != tp_m:
             tp_next = tp_m if abs(tp_m - cur.v[3]) <= abs(step) * (1 + 1e-9) else cur.v[3] + step
-            p0, v0 = _tangent_predict(model, cur.p_int, cur.v, tp_next, conditions, extra)
+            p0, v0 = _tangent_predict(model, cur.p_int, cur.v, tp_next, conditions, interface_forces)
             cost[1] += 1
             nxt = run(p0, v0, s)
-            if _on_flying_branch(model, nxt, extra):
+            if _on_flying_branch(model, nxt, interface_forces):
                 cur = nxt
                 continue
             failures += 1
@@ -768,30 +735,30 @@ def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, extr
     # 1. Newton straight from an attitude that clears the disk by the nominal clearance
     tried = []
     direct = cold(default_start(model.slider, model, tp_m / NM), tp_m, settings if tp_m == 0 else capped)
-    if _on_flying_branch(model, direct, extra):
+    if _on_flying_branch(model, direct, interface_forces):
         return done(direct)
     tried.append(("direct start", direct, direct.message))
-    if tp_m == 0 and extra is None:
+    if tp_m == 0 and interface_forces is None:
         return done(direct)  # nothing else to try: TP = 0 is where the homotopy would start
     # 2. the flying branch by homotopy in TP: on air alone whenever the direct start failed;
     #    with interface forces when it landed on an equilibrium that is not a flying state
     #    (e.g. the unstable one beside the fold: the flying state then exists at this TP)
     homotopy_done = False
-    if tp_m != 0 and (extra is None or direct.converged):
+    if tp_m != 0 and (interface_forces is None or direct.converged):
         hom, why = homotopy()
         homotopy_done = True
         if not why:
             return done(hom, "cold start by homotopy in TP from the heater-off state")
         tried.append(("homotopy in TP", hom, why))
-    if extra is not None:
+    if interface_forces is not None:
         # 3. past the fold of the flying branch: the state in solid contact (the direct start
         #    may have found it already), from a start with the protrusion in contact
         contact = direct
         if not (direct.converged and _stiffness(model, direct)[4]):
-            contact = cold(_contact_start(model, extra, tp_m), tp_m,
+            contact = cold(_contact_start(model, interface_forces, tp_m), tp_m,
                            replace(settings, max_iter=min(settings.max_iter, _CONTACT_MAX_ITER)))
         if contact.converged and _stiffness(model, contact)[4]:
-            if extra.min_spacing(contact.v) > 0:  # it rose to the flying state
+            if interface_forces.min_spacing(contact.v) > 0:  # it rose to the flying state
                 return done(contact, "cold start from a start in contact")
             return done(contact, "in solid contact: a cold start found no flying state at this TP")
         tried.append(("start in contact", contact, contact.message))
@@ -858,13 +825,19 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     carry the load.  A protrusion tip at the floor with the body flying is an equilibrium
     of the air-only model (``message`` notes it).
     """
+    return solve_case(keyword_case(slider, conditions, grid, profile, interface), protrusion_nm, start, settings)
+
+
+def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | SolverState | None = None,
+               settings: SolverSettings | None = None) -> Equilibrium:
+    """:func:`solve_equilibrium` on a :class:`physics.Case`."""
     _check_profile_tp(protrusion_nm)
-    conditions = conditions or slider.conditions
+    conditions = case.conditions
     settings = settings or SolverSettings()
-    model = get_model(slider, conditions, grid, profile)
-    extra = get_interface(model, interface)
+    model = case.model
+    interface_forces = case.interface_forces
     # on air alone a slider driven to the air-bearing floor has crashed: say so
-    crash = AIR_FLOOR_M if extra is None else None
+    crash = AIR_FLOOR_M if interface_forces is None else None
     state = start.state if isinstance(start, Equilibrium) else start
     if state is not None and not isinstance(state, SolverState):
         raise TypeError(f"start must be an Equilibrium or a SolverState, got {type(start).__name__}")
@@ -874,11 +847,11 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
         if v0[3] != protrusion_nm * NM:
             # first-order (tangent) predictor along the branch: keeps a warm start on the
             # branch it started from instead of letting Newton fall onto a neighbour
-            p0, v0 = _tangent_predict(model, p0, v0, protrusion_nm * NM, conditions, extra)
+            p0, v0 = _tangent_predict(model, p0, v0, protrusion_nm * NM, conditions, interface_forces)
             predictor_factorizations = 1
-        nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, extra, crash_spacing=crash)
+        nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, interface_forces, crash_spacing=crash)
         nr.factorizations += predictor_factorizations
         _air_floor_verdict(model, conditions, nr, crash)
     else:
-        nr = _cold_solve(model, conditions, settings, extra, protrusion_nm * NM, crash)
-    return build_equilibrium(model, conditions, nr, protrusion_nm, extra)
+        nr = _cold_solve(model, conditions, settings, interface_forces, protrusion_nm * NM, crash)
+    return build_equilibrium(model, conditions, nr, protrusion_nm, interface_forces)

@@ -159,3 +159,33 @@ class IntermolecularForces:
         g_v = np.stack([(w * dp) @ q.c, (w * self.arm_pitch * dp) @ q.c, (w * self.arm_roll * dp) @ q.c])
         return g, g_v, {"intermolecular": float(g[0]), "intermolecular_pitch": float(g[1]),
                         "intermolecular_roll": float(g[2])}
+
+
+# ---------------------------------------------------------------------------------------
+# the tables of one model, built once and kept in ``model.derived``
+
+def _derived(model, key, build):
+    """``model.derived[key]``, built by ``build()`` the first time."""
+    if key not in model.derived:
+        model.derived[key] = build()
+    return model.derived[key]
+
+
+def surface_quadrature(model) -> SurfaceQuadrature:
+    """The model's :class:`SurfaceQuadrature`, shared by its surface forces."""
+    return _derived(model, "surface quadrature", lambda: SurfaceQuadrature.build(model))
+
+
+def interface_forces(model, params: InterfaceParams | None) -> InterfaceForces | None:
+    """The model's :class:`InterfaceForces` for ``params`` (None: none)."""
+    if params is None:
+        return None
+    return _derived(model, ("interface", params),
+                    lambda: InterfaceForces(model, params, quadrature=surface_quadrature(model)))
+
+
+def intermolecular_forces(model, conditions) -> IntermolecularForces:
+    """The model's :class:`IntermolecularForces` for ``conditions`` (``imf_a_j``, ``imf_b_jm6``)."""
+    key = (conditions.imf_a_j, conditions.imf_b_jm6)
+    return _derived(model, ("intermolecular", key),
+                    lambda: IntermolecularForces(model, *key, quadrature=surface_quadrature(model)))

@@ -43,11 +43,12 @@ TPS = [float(tp) for tp in range(0, 50, 5)]
 CAPPED = SolverSettings(max_iter=10)  # a warm step converges in ~4; one past a fold need not run to 60
 
 
-def _coarse_interface(model, params):
-    """physics.equilibrium.get_interface with the coarser test quadrature (cached per model)."""
+def _coarse_interface(case):
+    """physics.Case.interface_forces with the coarser test quadrature (cached per model)."""
+    model, params = case.model, case.interface
     if params is None:
         return None
-    cache = model.__dict__.setdefault("_test_coarse_interface", {})
+    cache = model.derived.setdefault("test: coarse interface", {})
     if params not in cache:
         cache[params] = InterfaceForces(model, params, SurfaceQuadrature.build(model, fine_m=(2e-6, 4e-6)))
     return cache[params]
@@ -55,7 +56,7 @@ def _coarse_interface(model, params):
 
 @pytest.fixture
 def coarse_quadrature(monkeypatch):
-    monkeypatch.setattr(physics.equilibrium, "get_interface", _coarse_interface)
+    monkeypatch.setattr(physics.Case, "interface_forces", property(_coarse_interface))
 
 
 def residual_over_load(eq) -> np.ndarray:
@@ -66,7 +67,7 @@ def residual_over_load(eq) -> np.ndarray:
     nr = newton(m, np.ones(m.n), eq.state.v.copy(), (), cond, SolverSettings(tol=1e-11))
     assert nr.converged, nr.message
     ev = m.evaluate(nr.p_int, nr.v, jacobian=False)
-    G = force_balance(m, ev, nr.p_int, nr.v, cond, eq._extra).G
+    G = force_balance(m, ev, nr.p_int, nr.v, cond, eq._interface_forces).G
     return np.abs(G * m.pa * m.L * m.B) / cond.load_n
 
 

@@ -107,7 +107,7 @@ def test_failures_are_recorded_not_dropped(monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr("physics.case.trace_branches", boom)
+    monkeypatch.setattr("physics.continuation.trace_case", boom)
     rec = ds.trace_design(DesignSpace(**TINY).to_dict(), {"design_id": 7, "lube_nm": 1.0})
     (row,) = rec["points"]
     assert not row["converged"] and "solver exploded" in row["message"] and row["design_id"] == 7
@@ -176,7 +176,7 @@ def test_every_design_failing_is_an_error(tmp_path, monkeypatch, capsys):
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr("physics.case.trace_branches", boom)
+    monkeypatch.setattr("physics.continuation.trace_case", boom)
     space = DesignSpace(**TINY)
     with pytest.raises(ds.GenerationError, match=r"2 of 2 designs failed: 0 \(traced with an error, kept as a "
                                                  r"failure record: RuntimeError: solver exploded\), 1 ") as err:
@@ -203,7 +203,7 @@ def test_every_design_failing_is_an_error(tmp_path, monkeypatch, capsys):
 
 def test_branch_failures_are_data_not_errors(tmp_path, monkeypatch):
     """A branch that stops converging is a record of the data, not a failed design."""
-    monkeypatch.setattr("physics.case.trace_branches", _stuck_at_start)
+    monkeypatch.setattr("physics.continuation.trace_case", _stuck_at_start)
     rec = ds.trace_design(DesignSpace(**TINY).to_dict(), {"design_id": 3, "lube_nm": 1.0})
     (row,) = rec["points"]
     assert "failed" not in rec and not row["converged"] and row["message"].startswith("no equilibrium")

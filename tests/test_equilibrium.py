@@ -95,14 +95,18 @@ def test_solver_state_is_a_read_only_warm_start(eq0):
 
 def test_a_case_solves_as_the_keyword_functions_do(eq0):
     """physics.Case bundles slider, conditions, grid, profile and interface: its solve and
-    sweep give the keyword functions' answers on the same model; bad parts are errors
-    naming them; replace() makes a new case."""
+    sweep give the keyword functions' answers; bad parts are errors naming them;
+    replace() makes a new case."""
     case = physics.Case(FEMTO)
     assert case.conditions is FEMTO.conditions and case.interface is None
     eq = case.solve()
     assert (eq.h_te_nm, eq.pitch_urad, eq.iterations) == (eq0.h_te_nm, eq0.pitch_urad, eq0.iterations)
-    assert case.model is get_model(FEMTO, grid=physics.GridSettings())
+    # the case owns its model: kept across solves, shared by a case that differs only in
+    # its interface; the keyword forms keep theirs across calls
+    assert case.model is case.replace(interface=physics.InterfaceParams()).model
+    assert get_model(FEMTO, grid=physics.GridSettings()) is get_model(FEMTO)
     small = case.replace(grid=physics.GridSettings(nx=41, ny=31), interface=physics.InterfaceParams())
+    assert small.model is not case.model
     br = small.sweep((0.0, 2.0))
     ref = physics.sweep_protrusion(FEMTO, (0.0, 2.0), interface=physics.InterfaceParams(),
                                    grid=physics.GridSettings(nx=41, ny=31))

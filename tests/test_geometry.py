@@ -161,7 +161,7 @@ def test_intermolecular_force_on_a_flat_slider_is_area_times_pressure():
     ev = m.evaluate(np.ones(m.n), np.array([h, 0, 0, 0]), jacobian=False)
     bal = force_balance(m, ev, np.ones(m.n), np.array([h, 0, 0, 0]), s.conditions)
     p = -1e-19 / (6 * np.pi * h**3) + 1e-76 / (45 * np.pi * h**9)
-    assert bal.extra["intermolecular"] == pytest.approx(p * s.length_m * s.width_m, rel=1e-9)
-    assert abs(bal.extra["intermolecular_pitch"]) < 1e-9 * abs(p) * s.length_m**2 * s.width_m
+    assert bal.info["intermolecular"] == pytest.approx(p * s.length_m * s.width_m, rel=1e-9)
+    assert abs(bal.info["intermolecular_pitch"]) < 1e-9 * abs(p) * s.length_m**2 * s.width_m
     with pytest.raises(ValueError, match="imf_a_j must be a number"):
         physics.Conditions(imf_a_j=-1.0)

@@ -40,7 +40,7 @@ def test_interface_forces_match_independent_fine_quadrature(lube_eq):
     """Adhesion, contact and their pitch torque against a uniform 0.25 x 0.25 um grid over
     the whole trailing pad plus the midpoint rule on a 4x refined grid elsewhere."""
     e = lube_eq
-    f = e._extra
+    f = e._interface_forces
     L, B = FEMTO.length_m, FEMTO.width_m
     xs = np.arange(0.68e-3 + 0.125e-6, 0.845e-3, 0.25e-6)
     ys = np.arange(0.25e-3 + 0.125e-6, 0.45e-3, 0.25e-6)
@@ -66,7 +66,7 @@ def test_stiffness_with_interface_matches_finite_differences(lube_eq):
     """K from the Schur complement vs central differences of (F, T/L, T/B), each perturbed
     attitude with its own converged pressure field and the interface forces."""
     e = lube_eq
-    m, extra, cond = e._model, e._extra, e._conditions
+    m, extra, cond = e._model, e._interface_forces, e._conditions
     scale = m.pa * m.L * m.B
 
     def forces(v):
