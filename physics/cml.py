@@ -743,6 +743,21 @@ def read_run(path) -> CMLRun:
     rec = _Records.open(path)
     v: dict = {"path": rec.path}
     messages: list[str] = []
+    _run_header(rec, v)
+    _run_cases(rec, v)
+    air_lines = _run_air(rec, v)
+    _run_load(rec, v)
+    _run_grid(rec, v)
+    _run_models(rec, v, messages)
+    _run_sensitivities(rec, v)
+    _run_additional(rec, v, messages)
+    _run_check_air(rec, v, air_lines, messages)
+    v["messages"] = tuple(messages)
+    return CMLRun(**v)
+
+
+def _run_header(rec: _Records, v: dict) -> None:
+    """Title, solution control and the initial attitude."""
     v["title"] = rec.skip("the title line").strip()
     for what in ("second", "Solution Control banner", "Solution Control header"):
         rec.skip(f"the {what} line")
@@ -752,6 +767,9 @@ def read_run(path) -> CMLRun:
     rec.skip("the Initial Attitude header")
     v["hm_m"], v["pitch_rad"], v["roll_rad"] = rec.read("initial attitude", ["hm", "pitch", "roll"], "rrr")
 
+
+def _run_cases(rec: _Records, v: dict) -> None:
+    """The Runs block: radii, skews, rpms and altitudes."""
     rec.skip("the Runs banner")
     long_runs = rec.words("Runs") >= 4
     runs_line = rec.next_line_no
@@ -785,12 +803,20 @@ def read_run(path) -> CMLRun:
                                             "standard atmosphere")
     else:
         rec.skip("the (ignored) altitudes line")
+
+
+def _run_air(rec: _Records, v: dict) -> list[int]:
+    """The file's air parameters; returns their line numbers (checked once the additional
+    parameters say whether the file's air or standard air is used)."""
     rec.skip("the Air Parameters banner")
     rec.skip("the Air Parameters header")
     v["p0_pa"], v["mean_free_path_m"], v["viscosity_pa_s"] = rec.read(
         "air parameters", ["p0", "mfp", "vis"], "rrr")
-    air_lines = rec.last_lines
+    return rec.last_lines
 
+
+def _run_load(rec: _Records, v: dict) -> None:
+    """Load, pivot offsets, static torques (and suspension stiffness in the long form)."""
     rec.skip("the Load Parameters banner")
     if rec.words("Load") >= 4:
         (v["load_kg"], v["pivot_offset_x_m"], v["pivot_offset_y_m"], v["suspension_pitch_rad"],
@@ -810,6 +836,9 @@ def read_run(path) -> CMLRun:
     rec.check(rec.last_lines[0], "pitch static torque xfs (µN m)", v["pitch_torque_unm"], "static_torque", "µN m")
     rec.check(rec.last_lines[1], "roll static torque yfs (µN m)", v["roll_torque_unm"], "static_torque", "µN m")
 
+
+def _run_grid(rec: _Records, v: dict) -> None:
+    """Grid size, sections, adaptation and mesh refinement regions."""
     rec.skip("the Grid Control banner")
     rec.skip("the grid size header")
     v["nx"], v["ny"] = rec.read("grid size", ["nx", "ny"], "ii")
@@ -845,6 +874,10 @@ def read_run(path) -> CMLRun:
             tuple(rec.read(f"{axis} refinement region {i + 1}", ["lower", "upper", "level"], "rrr"))
             for i in range(n))
 
+
+def _run_models(rec: _Records, v: dict, messages: list[str]) -> None:
+    """The Reynolds equation's settings, partial contact, material, friction and any
+    SBL_params sections."""
     rec.skip("the Reynolds Equation banner")
     nw = rec.words("Reynolds")
     names = ["idisc", "iqpo", "akmax", "slip_beta", "slip_gamma", "accom", "max_mg_nest"]
@@ -873,14 +906,17 @@ def read_run(path) -> CMLRun:
     rec.skip("the friction header")
     v["frcoe"], v["pratio"] = rec.read("friction", ["frcoe", "pratio"], "rr")
 
-    extra = []
+    sections = []
     while (nxt := rec.peek()) is not None and "sbl_params" in nxt.lower():
         banner = rec.skip("the SBL_params banner")
         names_sbl = [w for w in rec.skip("the SBL_params header")[:250].split(" ") if w]
         vals = rec.read("SBL_params", names_sbl, "r" * len(names_sbl))
-        extra.append((banner, tuple(zip(names_sbl, vals))))
-    v["extra_sections"] = tuple(extra)
+        sections.append((banner, tuple(zip(names_sbl, vals))))
+    v["extra_sections"] = tuple(sections)
 
+
+def _run_sensitivities(rec: _Records, v: dict) -> None:
+    """The sensitivity increments and iwscale."""
     rec.skip("the Sensitivities banner")
     rec.skip("the crown/camber/twist increments header")
     v["crown_inc_m"], v["camber_inc_m"], v["twist_inc_m"] = rec.read(
@@ -894,6 +930,9 @@ def read_run(path) -> CMLRun:
     rec.skip("the iwscale header")
     (v["iwscale"],) = rec.read("iwscale", ["iwscale"], "i")
 
+
+def _run_additional(rec: _Records, v: dict, messages: list[str]) -> None:
+    """The optional Additional Parameters block, matched by keyword."""
     # the optional "Additional Parameters" block, matched by keyword
     pairs = []
     first = rec.peek()
@@ -923,6 +962,11 @@ def read_run(path) -> CMLRun:
                     rec.fail(line_no, f"additional parameter {name!r} = {value:g}: the temperature must be "
                                       f"within ({lo:g}, {hi:g}] degrees C")
     v["additional"] = tuple(pairs)
+
+
+def _run_check_air(rec: _Records, v: dict, air_lines: list[int], messages: list[str]) -> None:
+    """With the file's own air (standard_air 0): its air must be physical, and altitudes
+    (which need standard air) are dropped with a message."""
     if not v.get("standard_air", True):  # the file's own air is used: it must be physical
         for j, (label, key, quantity) in enumerate((("p0 (Pa)", "p0_pa", "ambient_pressure"),
                                                     ("mfp (m)", "mean_free_path_m", "mean_free_path"),
@@ -933,8 +977,6 @@ def read_run(path) -> CMLRun:
         if len(alts) > 1 or abs(alts[0]) > 0.01:
             messages.append("altitudes need standard air: CML ignores them with standard_air 0")
             v["altitudes_m"] = ()
-    v["messages"] = tuple(messages)
-    return CMLRun(**v)
 
 
 # ---------------------------------------------------------------------------------------
