@@ -96,7 +96,7 @@ def run_seed(a, seed: int) -> dict:
 
     from physics.dataset import read_dataset
     from surrogate.active import acquisition
-    from surrogate.data import first_loss_row
+    from surrogate.landmarks import first_loss_row
     from surrogate.screen import spread_selection
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 

@@ -63,7 +63,7 @@ def main(argv=None) -> dict:
     from physics.files import atomic_write_text
     from surrogate import Surrogate
     from surrogate.active import ActiveSettings, run_active
-    from surrogate.data import first_loss_row
+    from surrogate.landmarks import first_loss_row
     from surrogate.training import DEFAULT_CONFIG, fit_ensemble
 
     torch.set_num_threads(min(2, torch.get_num_threads()))

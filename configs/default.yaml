@@ -34,6 +34,7 @@ model:
   landmark_hidden: 32     # the landmark head: log design -> onset / end (TP, d*)
   landmark_layers: 2
   landmark_weight: 1.0
+  landmark_degree: 2      # the landmark head's polynomial baseline in the log design (0: MLP only)
 data:
   path: datasets/femto-small
   batch_size: 256
@@ -44,4 +45,3 @@ data:
   max_designs: null
   designs: null           # only these design ids (an active learner's selection)
   val_seed: null          # other validation designs (the ensemble gives member K val_seed K)
-  landmark_degree: 2      # the landmark head's polynomial baseline in the log design (0: MLP only)

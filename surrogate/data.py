@@ -16,13 +16,12 @@ along it (see :func:`add_branch_frac`); the dataset stores three branches per de
 
 Landmarks.  Per design, the stability boundaries of the dataset (the onset: the flying
 branch's fold; the end: where the contact branch loses stability going down in TP) are
-also served as a small table (:func:`landmark_table`), which the model learns with its own
-head: they are what a designer asks for first, and a smooth function of the design.
+also served as a small table (:func:`surrogate.landmarks.landmark_table`), which the model
+learns with its own head: they are what a designer asks for first, and a smooth function of the design.
 """
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 
 import lightning as L
@@ -31,6 +30,13 @@ import torch
 from torch.utils.data import DataLoader, TensorDataset
 
 from physics.dataset import read_dataset, read_metadata
+from surrogate.landmarks import (
+    CONTACT_KNOTS,
+    FLYING_KNOTS,
+    LANDMARKS,
+    landmark_table,
+    landmark_transform,
+)
 
 # derived columns: 1 on the solid-contact branch, the per-branch arclength fraction (0..1)
 # and the landmark-aligned position along the (joined) branch
@@ -41,25 +47,6 @@ BRANCH_INPUTS = ("lube_nm", "steepness", *BRANCH_POSITION)
 DEFAULT_INPUTS = BRANCH_INPUTS
 DEFAULT_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
 BRANCHES = ("flying", "contact")
-# the points learned per design, and which are fitted in log (TP > 0 at onset and end): the
-# boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
-# in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
-# of the TP range, e.g. the fly height with the heater off; top: the contact state at the
-# top of the range), to which the branch curves are pinned
-LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
-             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm")
-LANDMARK_LOG = (True, False, True, False, False, False, False, False)
-# the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
-# polynomial baseline alone (a quadratic in the log design misses the shipped designs'
-# start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
-# the boundaries' only
-LANDMARK_RESIDUAL = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm")
-
-
-# where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
-# trace); contact (low-TP end of the trace, loss of stability going down, jump point, top)
-FLYING_KNOTS = (0.0, 0.5, 1.0)
-CONTACT_KNOTS = (0.0, 0.05, 0.5, 1.0)
 
 
 def _change_arclength(arc, tp, stable, bound_tp=None):
@@ -154,99 +141,6 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
     return pts, bds, meta
 
 
-def first_loss_row(bounds: dict, design_id, kind: str) -> int | None:
-    """The row of a dataset's boundaries table where branch ``kind`` (``"flying"``,
-    ``"contact_down"``, ...) of design ``design_id`` first loses stability (stable before,
-    unstable after, in the direction it was traced), or None: the onset on ``"flying"``,
-    the end on ``"contact_down"``."""
-    r = np.flatnonzero((bounds["design_id"] == design_id) & (bounds["branch_kind"] == kind)
-                       & bounds["stable_before"].astype(bool) & ~bounds["stable_after"].astype(bool))
-    return int(r[0]) if len(r) else None
-
-
-def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
-    """One row per design of ``pts`` (with ``branch_frac``): ``design_id``, the design
-    ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
-    of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
-    the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
-    ``branch_frac`` 1).  NaN where a design has none."""
-    ids = np.unique(pts["design_id"])
-    first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
-    out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
-    for which, kind in (("onset", "flying"), ("end", "contact_down")):
-        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
-        for j, i in enumerate(ids):
-            r = first_loss_row(bounds, i, kind)
-            if r is not None:
-                tp[j], ds[j] = bounds["tp_nm"][r], bounds["min_spacing_nm"][r]
-        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
-    for which, kind, pick in (("start", "flying", np.argmin), ("top", "contact_up", np.argmax)):
-        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
-        for j, i in enumerate(ids):
-            r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == kind))
-            if len(r):
-                k = r[pick(pts["branch_frac"][r])]
-                tp[j], ds[j] = pts["tp_nm"][k], pts["min_spacing_nm"][k]
-        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
-    return out
-
-
-def landmark_transform(values: np.ndarray) -> np.ndarray:
-    """(..., n_landmarks) landmarks -> the space they are fitted in (log TP at onset and end)."""
-    v = np.array(values, dtype=np.float64, copy=True)
-    for i, lg in enumerate(LANDMARK_LOG):
-        if lg:
-            v[..., i] = np.log(np.maximum(v[..., i], 1e-6))
-    return v
-
-
-def poly_terms(n: int, degree: int) -> list[tuple[int, ...]]:
-    """Monomials of ``n`` variables up to ``degree``, as index tuples (``()`` = 1)."""
-    return [c for d in range(degree + 1) for c in itertools.combinations_with_replacement(range(n), d)]
-
-
-def poly_features(z, degree: int):
-    """(..., n) -> (..., n_terms) monomials of :func:`poly_terms` (numpy or torch)."""
-    xp = torch if isinstance(z, torch.Tensor) else np
-    one = xp.ones_like(z[..., 0]) if z.shape[-1] else xp.ones(z.shape[:-1], dtype=z.dtype)
-    cols = []
-    for c in poly_terms(z.shape[-1], degree):
-        col = one
-        for i in c:
-            col = col * z[..., i]
-        cols.append(col)
-    return xp.stack(cols, -1)
-
-
-def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4) -> dict:
-    """Polynomial least-squares fit of each normalized landmark (columns of ``ln``, NaN =
-    none) over the normalized log design ``dn``: the highest degree <= ``max_degree`` with
-    no more terms (in the inputs that vary) than designs having that landmark (so 5 designs
-    of three parameters get a linear fit, 10 a full quadratic), a small ridge on all but the
-    constant (which also zeroes the terms of a constant input).  The landmark
-    head learns the residual.  Returns ``l_poly`` (n_terms(max_degree), n_landmarks) and
-    ``l_res`` (the residuals' RMS per landmark, the scale of the head's correction, at least
-    1e-3)."""
-    n_d = dn.shape[1]
-    terms = poly_terms(n_d, max_degree)
-    w = np.zeros((len(terms), ln.shape[1]))
-    res = np.ones(ln.shape[1])
-    for j in range(ln.shape[1]):
-        ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
-        if not ok.any():
-            continue
-        n_var = int(np.sum(np.ptp(dn[ok], axis=0) > 0))  # a constant input adds no information
-        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
-        k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
-        f = poly_features(dn[ok], deg)
-        pen = ridge * np.eye(k)
-        pen[0, 0] = 0.0
-        w[:k, j] = np.linalg.solve(f.T @ f + pen, f.T @ ln[ok, j])
-        r = ln[ok, j] - f @ w[:k, j]
-        res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
-    return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist()}
-
-
 def _finite_stat(a: np.ndarray, f, default: float) -> list:
     """Column statistic over the finite entries (``default`` for a column with none, and
     a standard deviation never below 1e-6)."""
@@ -307,19 +201,17 @@ class EquilibriumDataModule(L.LightningDataModule):
     ``max_designs`` keeps only the first designs (quick trials); ``designs`` only the
     designs with these ids (e.g. the ones an active learner has chosen so far);
     ``val_seed`` draws another set of validation designs (the test designs stay those of
-    ``seed``): the ensemble gives each member its own.  ``landmark_degree``: the highest
-    degree of the polynomial baseline of the landmarks (:func:`landmark_baseline`; the
-    landmark head learns the rest); 0 turns it into a constant, i.e. the head alone.
+    ``seed``): the ensemble gives each member its own.  The DataModule serves data and
+    its statistics (``normalization``); the model fits its own landmark baseline from the
+    training designs' landmarks (``train_landmarks``).
     ``inputs``: the model's inputs; by default the design parameters the dataset's design
     space varies, then where on which branch (:func:`model_inputs`)."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=None, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
                  num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None,
-                 val_seed: int | None = None, landmark_degree: int = 2):
+                 val_seed: int | None = None):
         super().__init__()
-        if not (isinstance(landmark_degree, int) and 0 <= landmark_degree <= 4):
-            raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
         # the model's hparams record the inputs and targets (the CLI links them to these)
         self.save_hyperparameters(ignore=["inputs", "targets"])
         self.path = Path(path)
@@ -379,10 +271,6 @@ class EquilibriumDataModule(L.LightningDataModule):
                 # a landmark no training design has (no onset in range, no contact_up) is not predicted
                 "l_present": np.isfinite(ly[ltr]).any(0).tolist(),
             }
-            nz = self.normalization
-            self.normalization.update(landmark_baseline(
-                (dx[ltr] - np.array(nz["d_mean"])) / np.array(nz["d_std"]),
-                (ly[ltr] - np.array(nz["l_mean"])) / np.array(nz["l_std"]), hp.landmark_degree))
         nz = self.normalization
         xn = (x - np.array(nz["x_mean"])) / np.array(nz["x_std"])
         yn = (y - np.array(nz["y_mean"])) / np.array(nz["y_std"])
@@ -391,7 +279,11 @@ class EquilibriumDataModule(L.LightningDataModule):
         self.columns = pts
         self.masks = masks
         self.landmark_columns = lm
-        self.landmarks = {}  # split -> (normalized log design (D, nd), normalized landmarks (D, 4), NaN = none)
+        self.landmarks = {}  # split -> (normalized log design (D, nd), normalized landmarks (D, 8), NaN = none)
+        # the training designs' landmarks in float64, from which the model fits its baseline
+        # (SurrogateMLP.fit_landmark_baseline)
+        tr = np.isin(lm["design_id"], self.splits["train"])
+        self.train_landmarks = (dn[tr], ln[tr])
         for k, m in masks.items():
             self._data[k] = TensorDataset(torch.tensor(xn[m], dtype=torch.float32),
                                           torch.tensor(yn[m], dtype=torch.float32),

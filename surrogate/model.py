@@ -12,12 +12,14 @@ The *landmark head* maps the (log) design parameters to the stability boundaries
 onset (TP and d* at the fold of the flying branch, ``branch_frac`` 0.5) and the end (where
 the contact branch loses stability, ``branch_frac`` 0.05).  They are smooth functions of
 the design, learned from one row per design, much more precisely than the branch network
-can place them along a whole curve; :mod:`surrogate.predict` pins the branch curves to them
-(one network, one set of weights per member, one loss: points + landmarks).  The head is a
-polynomial least-squares baseline in the log design (fitted in closed form to the member's
-training designs, :func:`surrogate.data.landmark_baseline`; quadratic once there are enough
-designs) plus a small MLP that learns its residual: the onset TP is close to quadratic in
-the log design, which a few designs pin down far better than an MLP alone.
+can place them along a whole curve; the branch curves are pinned to them
+(:func:`surrogate.landmarks.pin_curves`; one network, one set of weights per member, one
+loss: points + landmarks).  The head is a polynomial least-squares baseline in the log
+design (degree up to ``landmark_degree``, quadratic once there are enough designs; fitted
+in closed form to the member's training designs when training starts,
+:meth:`SurrogateMLP.fit_landmark_baseline`) plus a small MLP that learns its residual: the
+onset TP is close to quadratic in the log design, which a few designs pin down far better
+than an MLP alone.
 """
 
 from __future__ import annotations
@@ -25,20 +27,13 @@ from __future__ import annotations
 import math
 
 import lightning as L
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from surrogate.data import (
-    BRANCH_COORDINATES,
-    BRANCH_INPUTS,
-    DEFAULT_TARGETS,
-    LANDMARK_LOG,
-    LANDMARK_RESIDUAL,
-    LANDMARKS,
-    poly_features,
-    poly_terms,
-)
+from surrogate.data import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS
+from surrogate.landmarks import LANDMARK_LOG, LANDMARK_RESIDUAL, LANDMARKS, landmark_baseline, poly_features, poly_terms
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -60,7 +55,7 @@ class SurrogateMLP(L.LightningModule):
     Loss = mean squared error of the normalized targets (optionally weighted per target)
     + ``stability_weight`` x binary cross-entropy of the stability logit
     + ``landmark_weight`` x mean squared error of the normalized boundary landmarks
-    (:data:`~surrogate.data.LANDMARK_RESIDUAL`) of every design of the split (the
+    (:data:`~surrogate.landmarks.LANDMARK_RESIDUAL`) of every design of the split (the
     DataModule's ``landmarks``; a design without a boundary is left out); the sweep-end
     landmarks are their polynomial baseline.
     The DataModule's normalization is kept in ``hparams.normalization`` (and in buffers),
@@ -71,13 +66,15 @@ class SurrogateMLP(L.LightningModule):
                  activation: str = "silu", lr: float = 3e-3, weight_decay: float = 1e-6, stability_weight: float = 0.3,
                  target_weights: list[float] | None = None, scheduler: str = "cosine",
                  landmark_hidden: int = 32, landmark_layers: int = 2, landmark_weight: float = 1.0,
-                 normalization: dict | None = None):
+                 landmark_degree: int = 2, normalization: dict | None = None):
         super().__init__()
         self.save_hyperparameters()
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         if scheduler not in ("cosine", "plateau", "none"):
             raise ValueError(f"scheduler must be 'cosine', 'plateau' or 'none', got {scheduler!r}")
+        if not (isinstance(landmark_degree, int) and 0 <= landmark_degree <= 4):
+            raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
         self.inputs, self.targets = tuple(inputs), tuple(targets)
         self.design_inputs = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
         # the landmarks (a checkpoint of an earlier version may have fewer: its normalization names them)
@@ -145,7 +142,19 @@ class SurrogateMLP(L.LightningModule):
         norm = getattr(dm, "normalization", None)
         if norm is not None and (stage == "fit" or self.hparams.get("normalization") is None):
             self.set_normalization(norm)
+            if getattr(dm, "train_landmarks", None) is not None:
+                self.fit_landmark_baseline(*dm.train_landmarks)
         self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
+
+    def fit_landmark_baseline(self, dn, ln) -> None:
+        """Fit the landmark head's polynomial baseline (degree ``landmark_degree``,
+        :func:`surrogate.landmarks.landmark_baseline`) to the training designs' normalized
+        log design ``dn`` (D, n_design) and normalized landmarks ``ln`` (D, n_landmarks), in
+        closed form; it is kept in ``hparams.normalization`` (the checkpoint's and the saved
+        surrogate's) with the statistics."""
+        base = landmark_baseline(np.asarray(dn, np.float64), np.asarray(ln, np.float64),
+                                 self.hparams.get("landmark_degree", 2))
+        self.set_normalization({**self.hparams["normalization"], **base})
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -161,7 +170,7 @@ class SurrogateMLP(L.LightningModule):
     @torch.no_grad()
     def landmarks_physical(self, d: torch.Tensor) -> torch.Tensor:
         """Physical design parameters (N, n_design), columns ``design_inputs`` -> the
-        :data:`~surrogate.data.LANDMARKS` (N, n_landmarks) in nm."""
+        :data:`~surrogate.landmarks.LANDMARKS` (N, n_landmarks) in nm."""
         return _landmarks_physical(self, torch.log(d))
 
     def landmark_head(self, zn: torch.Tensor) -> torch.Tensor:

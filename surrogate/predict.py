@@ -41,8 +41,19 @@ import numpy as np
 import torch
 
 from surrogate import store
-from surrogate.data import BRANCH_COORDINATES, BRANCHES, CONTACT_KNOTS, FLYING_KNOTS, LANDMARKS
+from surrogate.data import BRANCH_COORDINATES, BRANCHES
+from surrogate.landmarks import PINS, pin_curves
 from surrogate.model import StackedEnsemble, SurrogateMLP
+from surrogate.roots import (
+    branch_grid,
+    continued_crossings,
+    ensemble_stats,
+    nanstd,
+    pop_std,
+    secant,
+    unique_rows,
+    wiggle_roots,
+)
 from surrogate.store import METADATA_FILE
 
 
@@ -73,6 +84,60 @@ def check_physical(name: str, v) -> None:
 
 def _is_torch(designs) -> bool:
     return any(isinstance(v, torch.Tensor) for v in designs.values())
+
+
+def parse_designs(design_parameters, designs, tp_nm=None, need_tp: bool = True, allow_tp: bool = True,
+                  fixed: dict | None = None):
+    """Validate a query for a surrogate taking ``design_parameters``: ``designs`` (a dict of
+    arrays or a DataFrame; numpy or torch) with every design parameter (a ``fixed``
+    parameter only at its trained value; no unknown names), and TP (in ``designs`` or as
+    ``tp_nm``; with ``need_tp`` it must be given; without ``allow_tp`` it is an error),
+    finite and physical (:func:`check_physical`), broadcast together.  Returns (columns
+    {design parameter: float64 array, flattened}, TP float64 array or None, the broadcast
+    shape, whether the query was torch).  The one parser of queries: predictions,
+    screening and verification all take designs through it."""
+    if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):  # a pandas DataFrame
+        designs = {c: designs[c].to_numpy() for c in designs.columns}
+    if not isinstance(designs, dict):
+        raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
+    if not allow_tp and ("tp_nm" in designs or tp_nm is not None):
+        raise ValueError("designs here are without tp_nm (the boundaries are found along TP)")
+    as_torch = _is_torch(designs) or isinstance(tp_nm, torch.Tensor)
+    fixed = dict(fixed or {})
+    known = set(design_parameters) | {"tp_nm"} | set(fixed)
+    unknown = sorted(set(designs) - known)
+    if unknown:
+        raise ValueError(f"unknown design parameter(s) {unknown}; this surrogate takes "
+                         f"{list(design_parameters)} (+ tp_nm)")
+    missing = [c for c in design_parameters if c not in designs]
+    if missing:
+        raise ValueError(f"missing design parameter(s) {missing}")
+    for k, v in fixed.items():
+        if k in designs and not np.allclose(_np(designs[k]), v, rtol=1e-6, atol=0):
+            raise ValueError(f"{k}: this surrogate was trained at {k} = {v} only")
+    if tp_nm is None:
+        tp_nm = designs.get("tp_nm")
+    elif "tp_nm" in designs:
+        raise ValueError("give tp_nm either in designs or as the argument, not both")
+    if need_tp and tp_nm is None:
+        raise ValueError("no tp_nm: pass it in designs or as tp_nm=...")
+    names = list(design_parameters)
+    cols = [_column(designs[c], c) for c in names]
+    if need_tp and tp_nm is not None:
+        cols.append(_column(tp_nm, "tp_nm"))
+        names.append("tp_nm")
+    for c, v in zip(names, cols):
+        check_physical(c, v)
+    try:
+        cols = torch.broadcast_tensors(*cols)
+    except RuntimeError:
+        raise ValueError("the design parameters (and tp_nm) do not broadcast together: shapes "
+                         + ", ".join(f"{c} {tuple(v.shape)}" for c, v in zip(names, cols))) from None
+    shape = tuple(cols[0].shape)
+    flat = [c.reshape(-1).cpu().numpy().copy() for c in cols]
+    columns = dict(zip(design_parameters, flat))
+    tp = flat[-1] if need_tp and tp_nm is not None else None
+    return columns, tp, shape, as_torch
 
 
 class Surrogate:
@@ -141,48 +206,16 @@ class Surrogate:
         return cls.from_members(members, meta)
 
     # -- inputs ---------------------------------------------------------------------------
+    def design_columns(self, designs, tp_nm=None, need_tp: bool = True, allow_tp: bool = True):
+        """:func:`parse_designs` for this surrogate (its design parameters and fixed values)."""
+        return parse_designs(self.design_parameters, designs, tp_nm, need_tp, allow_tp,
+                             self.metadata.get("fixed_parameters", {}))
+
     def _parse(self, designs, tp_nm=None, need_tp: bool = True):
-        """-> (design matrix (Q, nd) float32, tp (Q,) or None, broadcast shape, torch?)"""
-        if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):  # a pandas DataFrame
-            designs = {c: designs[c].to_numpy() for c in designs.columns}
-        if not isinstance(designs, dict):
-            raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
-        as_torch = _is_torch(designs) or isinstance(tp_nm, torch.Tensor)
-        fixed = self.metadata.get("fixed_parameters", {})
-        known = set(self.design_parameters) | {"tp_nm"} | set(fixed)
-        unknown = sorted(set(designs) - known)
-        if unknown:
-            raise ValueError(f"unknown design parameter(s) {unknown}; this surrogate takes "
-                             f"{list(self.design_parameters)} (+ tp_nm)")
-        missing = [c for c in self.design_parameters if c not in designs]
-        if missing:
-            raise ValueError(f"missing design parameter(s) {missing}")
-        for k, v in fixed.items():
-            if k in designs and not np.allclose(_np(designs[k]), v, rtol=1e-6, atol=0):
-                raise ValueError(f"{k}: this surrogate was trained at {k} = {v} only")
-        if tp_nm is None:
-            tp_nm = designs.get("tp_nm")
-        elif "tp_nm" in designs:
-            raise ValueError("give tp_nm either in designs or as the argument, not both")
-        if need_tp and tp_nm is None:
-            raise ValueError("no tp_nm: pass it in designs or as tp_nm=...")
-        names = list(self.design_parameters)
-        cols = [_column(designs[c], c) for c in names]
-        if need_tp and tp_nm is not None:
-            cols.append(_column(tp_nm, "tp_nm"))
-            names.append("tp_nm")
-        for c, v in zip(names, cols):
-            check_physical(c, v)
-        try:
-            cols = torch.broadcast_tensors(*cols)
-        except RuntimeError:
-            raise ValueError("the design parameters (and tp_nm) do not broadcast together: shapes "
-                             + ", ".join(f"{c} {tuple(v.shape)}" for c, v in zip(names, cols))) from None
-        shape = tuple(cols[0].shape)
-        flat = [c.reshape(-1) for c in cols]
-        d = torch.stack(flat[: len(self.design_parameters)], 1).float()
-        tp = flat[-1].float() if need_tp and tp_nm is not None else None
-        return d, tp, shape, as_torch
+        """-> (design matrix (Q, nd) float32, tp (Q,) float32 or None, broadcast shape, torch?)"""
+        columns, tp, shape, as_torch = self.design_columns(designs, tp_nm, need_tp)
+        d = torch.from_numpy(np.stack([columns[c] for c in self.design_parameters], 1)).float()
+        return d, None if tp is None else torch.from_numpy(tp).float(), shape, as_torch
 
     # -- the training domain ------------------------------------------------------------------
     @property
@@ -252,22 +285,22 @@ class Surrogate:
         """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M).
 
         With a landmark head (``model.landmarks``) each member's curves are pinned to its own
-        landmarks (see :func:`_pin_all`)."""
+        landmarks (:func:`surrogate.landmarks.pin_curves`)."""
         u, m = s.shape
         pinned = hasattr(self.model, "landmarks")
-        pins = _PINS[branch] if pinned else []
-        extra = torch.tensor([x for p in pins for x in p["probe"]]) if pins else torch.zeros(0)
-        per = max(1, chunk_rows // (m + len(extra)))
+        pins = PINS[branch] if pinned else []
+        probes = torch.tensor([x for p in pins for x in p["probe"]]) if pins else torch.zeros(0)
+        per = max(1, chunk_rows // (m + len(probes)))
         ys, ls = [], []
         with torch.inference_mode():
             for a in range(0, u, per):
                 da, sa = d[a:a + per], s[a:a + per]
                 n = len(da)
-                sx = torch.cat([sa, extra.expand(n, -1)], 1)
+                sx = torch.cat([sa, probes.expand(n, -1)], 1)
                 y, logit = self.model(self._x(da, branch, sx))
                 y, logit = y.reshape(y.shape[0], n, sx.shape[1], -1), logit.reshape(logit.shape[0], n, sx.shape[1])
                 if pinned:
-                    y, logit = _pin_all(pins, sa, y, logit, self.model.landmarks(da), self.targets)
+                    y, logit = pin_curves(pins, sa, y, logit, self.model.landmarks(da), self.targets)
                 ys.append(y)
                 ls.append(logit)
         if not ys:
@@ -287,7 +320,7 @@ class Surrogate:
             sel = np.flatnonzero(branch == b)
             if not len(sel):
                 continue
-            mean, std, p = _ensemble_stats(*self._eval(d[sel], b, s[sel, None]))
+            mean, std, p = ensemble_stats(*self._eval(d[sel], b, s[sel, None]))
             for i, t in enumerate(self.targets):
                 out[t][sel], out[f"{t}_std"][sel] = mean[:, 0, i].numpy(), std[:, 0, i].numpy()
             out["p_stable"][sel] = p[:, 0].numpy()
@@ -301,7 +334,7 @@ class Surrogate:
         s = torch.linspace(0, 1, n)
         out = self._domain_flags(d, None, shape, "branch_curves")
         for b, name in enumerate(BRANCHES):
-            mean, std, p = _ensemble_stats(*self._eval(d, b, s.expand(len(d), n)))
+            mean, std, p = ensemble_stats(*self._eval(d, b, s.expand(len(d), n)))
             res = {"s": s}
             for i, t in enumerate(self.targets):
                 res[t], res[f"{t}_std"] = mean[..., i].reshape(*shape, n), std[..., i].reshape(*shape, n)
@@ -356,15 +389,15 @@ class Surrogate:
 
     def _states(self, d, tp, max_states, n_grid, refine) -> dict:
         q = len(tp)
-        uniq, inv = _unique_rows(d)
+        uniq, inv = unique_rows(d)
         found_b, found_s, found_q, found_y, found_p = [], [], [], [], []
         tp_range = self.metadata.get("tp_range")
         inside = (tp >= tp_range[0]) & (tp <= tp_range[1]) if tp_range else torch.zeros(q, dtype=torch.bool)
         for b in range(len(BRANCHES)):
             # the landmarks' positions are nodes: the roots on either side of the fold (or of
             # the end) fall in different segments, each with its own side's stability
-            at = [p["s"] for p in _PINS[b]] if hasattr(self.model, "landmarks") else []
-            s, ext = _branch_grid(b, n_grid[b], extend=tp_range is not None, nodes=at)
+            at = [p["s"] for p in PINS[b]] if hasattr(self.model, "landmarks") else []
+            s, ext = branch_grid(b, n_grid[b], extend=tp_range is not None, nodes=at)
             m = len(s)
             y, logit = self._eval(uniq, b, s.expand(len(uniq), m))
             tp_grid = y[..., self.targets.index("tp_nm")].mean(0)  # (U, M)
@@ -373,7 +406,7 @@ class Surrogate:
             cross = (g[:, :-1] * g[:, 1:] < 0) | (g[:, :-1] == 0)
             cross[:, -1] |= g[:, -1] == 0
             if ext.any():
-                cross = _continued_crossings(cross, g, ext, b, inside)
+                cross = continued_crossings(cross, g, ext, b, inside)
             qi, j = torch.nonzero(cross, as_tuple=True)
             if len(qi) == 0:
                 continue
@@ -381,18 +414,18 @@ class Surrogate:
             lo_g, hi_g = g[qi, j], g[qi, j + 1]
             if refine > 0:  # regula falsi on the model, then the ensemble at the root
                 s_star = self._refine(uniq[inv[qi]], b, tp[qi], lo_s, hi_s, lo_g, hi_g, refine)
-                mean, std, p = _ensemble_stats(*self._eval(uniq[inv[qi]], b, s_star[:, None]))
+                mean, std, p = ensemble_stats(*self._eval(uniq[inv[qi]], b, s_star[:, None]))
                 found_y.append(torch.stack([mean[:, 0], std[:, 0]], -1))
                 found_p.append(p[:, 0])
             else:  # linear interpolation of the grid's ensemble statistics (fastest)
-                s_star = _secant(lo_s, hi_s, lo_g, hi_g)
+                s_star = secant(lo_s, hi_s, lo_g, hi_g)
                 w = ((s_star - lo_s) / (hi_s - lo_s))[:, None]
-                mean, std, pg = _ensemble_stats(y, logit)
+                mean, std, pg = ensemble_stats(y, logit)
                 stats = torch.stack([mean, std], -1)  # (U, M, T, 2)
                 u = inv[qi]
                 found_y.append(stats[u, j] * (1 - w[..., None]) + stats[u, j + 1] * w[..., None])
                 found_p.append(pg[u, j] * (1 - w[:, 0]) + pg[u, j + 1] * w[:, 0])
-            keep = ~_wiggle_roots(qi, j, found_p[-1], g)
+            keep = ~wiggle_roots(qi, j, found_p[-1], g)
             found_y[-1], found_p[-1] = found_y[-1][keep], found_p[-1][keep]
             found_b.append(torch.full_like(qi[keep], b))
             found_s.append(s_star[keep])
@@ -432,7 +465,7 @@ class Surrogate:
     def _refine(self, d, b, tp, lo_s, hi_s, lo_g, hi_g, steps):
         """Regula falsi (Illinois) for ensemble-mean TP(s) = tp inside each bracket."""
         i_tp = self.targets.index("tp_nm")
-        s_star = _secant(lo_s, hi_s, lo_g, hi_g)
+        s_star = secant(lo_s, hi_s, lo_g, hi_g)
         side = torch.zeros_like(lo_s)
         for _ in range(steps):
             y, _ = self._eval(d, b, s_star[:, None])
@@ -444,7 +477,7 @@ class Surrogate:
             hi_g = torch.where(left & (side == 1), hi_g / 2, hi_g)
             lo_g = torch.where(~left & (side == -1), lo_g / 2, lo_g)
             side = torch.where(left, torch.ones_like(side), -torch.ones_like(side))
-            s_star = torch.where(g == 0, s_star, _secant(lo_s, hi_s, lo_g, hi_g))
+            s_star = torch.where(g == 0, s_star, secant(lo_s, hi_s, lo_g, hi_g))
         return s_star
 
     # -- the sweep a designer asks about ------------------------------------------------------
@@ -456,7 +489,7 @@ class Surrogate:
         flags."""
         d, tp, shape, as_torch = self._parse(designs, tp_nm)
         res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (96, 48)), kw.pop("refine", 0))
-        uniq, inv = _unique_rows(d)
+        uniq, inv = unique_rows(d)
         onset_s = self._boundaries(uniq, kw.pop("n_boundary", 512))["onset_s"][inv]
         onset_s = torch.where(torch.isnan(onset_s), torch.full_like(onset_s, 2.0), onset_s)  # never unstable
         b, s, ok = res["branch"], res["s"], res["stable"]
@@ -531,10 +564,10 @@ class Surrogate:
             lmk = self.model.landmarks(d)  # (K, U, n_landmarks)
         out = {}
         for which, b in (("onset", 0), ("end", 1)):
-            pin = _PINS[b][0]  # a branch's first pin is its boundary
+            pin = PINS[b][0]  # a branch's first pin is its boundary
             for t, j in pin["targets"].items():
                 out[f"{which}_{t}"] = lmk[..., j].mean(0)
-                out[f"{which}_{t}_std"] = _pop_std(lmk[..., j])
+                out[f"{which}_{t}_std"] = pop_std(lmk[..., j])
             out[f"{which}_s"] = torch.full((len(d),), pin["s"])
         return out
 
@@ -580,200 +613,10 @@ class Surrogate:
             nan = torch.isnan(s_mean)
             out[f"{which}_s"] = s_mean
             out[f"{which}_tp_nm"] = torch.where(nan, torch.full_like(tp_mean, math.nan), tp_mean)
-            out[f"{which}_tp_nm_std"] = _nanstd(y_own[..., 0])
+            out[f"{which}_tp_nm_std"] = nanstd(y_own[..., 0])
             out[f"{which}_min_spacing_nm"] = torch.where(nan, torch.full_like(ds_mean, math.nan), ds_mean)
-            out[f"{which}_min_spacing_nm_std"] = _nanstd(y_own[..., 1])
+            out[f"{which}_min_spacing_nm_std"] = nanstd(y_own[..., 1])
         return out
-
-
-# How each branch is pinned to the landmark head: per branch a list of pins, the boundary
-# first (onset: the flying branch's fold; end: the contact branch's loss of stability), then
-# the sweep's end on that branch (start: the flying state at the low end of the TP range,
-# s = 0; top: the contact state at its top, s = 1).  Each pin: the landmark's position
-# ``s`` and the knots around it (the bump's support), target -> column of LANDMARKS,
-# whether TP is stationary there (the onset is the fold of the flying branch: dTP/ds = 0)
-# and whether P(stable) = 1/2 there (the boundaries).
-_H = 0.01  # half-step of the central difference for dTP/ds at the fold
-
-
-def _pin_spec(at, knots, which, stationary, boundary):
-    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm."""
-    return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
-            "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
-                        "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
-            "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
-
-
-# The end pins act over a short stretch of the branch coordinate only: the network's error
-# at the ends is local, and the width keeps TP(s) monotone at the top, where the raw curve
-# can miss the end value by ~1 nm.
-_END_PIN_WIDTH = 0.1
-_PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
-             _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
-         1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
-             _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
-
-
-_SLOPE_HALF_WIDTH = 0.05  # support of the slope correction around the fold (in branch_frac)
-
-
-def _bump(s: torch.Tensor, knots, at: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(w, v): w = (1 - x^2)^2 with x the distance from ``at`` scaled by the gap to the
-    neighbouring knot on that side (w(at) = 1, w'(at) = 0, w = w' = 0 at the neighbours),
-    and v = (s - at) (1 - y^2)^2 with y = (s - at) / ``_SLOPE_HALF_WIDTH`` (v(at) = 0,
-    v'(at) = 1, zero outside a narrow window, so the slope correction stays local)."""
-    k = list(knots)
-    i = k.index(at)
-    lo = k[i - 1] if i > 0 else at - 1.0
-    hi = k[i + 1] if i < len(k) - 1 else at + 1.0
-    x = torch.where(s < at, (s - at) / (at - lo), (s - at) / (hi - at))
-    w = torch.where(x.abs() < 1, (1 - x**2) ** 2, torch.zeros_like(x))
-    y = (s - at) / _SLOPE_HALF_WIDTH
-    v = torch.where(y.abs() < 1, (s - at) * (1 - y**2) ** 2, torch.zeros_like(y))
-    return w, v
-
-
-def _pin_all(pins: list, s, y, logit, lmk, targets):
-    """Pin the members' curves (y (K, U, M + P, T), logit (K, U, M + P); the last P columns
-    are the network at the pins' probes, in order) to their landmarks lmk (K, U, L): at each
-    landmark's position TP and d* take the head's values; at a boundary the stability logit
-    is 0 (P(stable) = 1/2), and at the onset dTP/ds = 0 (so the fold is there too).  The
-    corrections are smooth bumps (:func:`_bump`) that vanish, with zero slope, at the
-    neighbouring knots of the pin (a boundary's: the branch's landmark positions, where the
-    other pins sit; an end's: ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
-    curves away from the landmarks are the network's.  A pin whose landmark the head does
-    not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
-    designs had it), is skipped.
-    (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
-    d* at a given TP worse -- it slides the curve along itself.)"""
-    m = s.shape[1]
-    out, logit_out = y[:, :, :m].clone(), logit[:, :, :m].clone()
-    col = m
-    for pin in pins:
-        n = len(pin["probe"])
-        probe, logit_at = y[:, :, col:col + n], logit[:, :, col]
-        col += n
-        if max(pin["targets"].values()) >= lmk.shape[-1]:
-            continue
-        w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
-        has = torch.isfinite(lmk[..., pin["targets"]["tp_nm"]])[..., None]  # (K, U, 1): NaN = no such landmark
-        if pin["boundary"]:
-            logit_out -= torch.where(has, logit_at[..., None] * w, 0.0)
-        for t, j in pin["targets"].items():
-            i = targets.index(t)
-            out[..., i] += torch.where(has, (lmk[..., j] - probe[:, :, 0, i])[..., None] * w, 0.0)
-            if pin["stationary"] and t == "tp_nm":
-                slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
-                out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
-    return out, logit_out
-
-
-# The dataset's sweeps start at the low end of the TP range (the flying branch at s = 0)
-# and end at its top (the contact branch at s = 1); the network's TP there misses the
-# range's ends by up to ~1 nm, which left e.g. TP = 0 (heater off) without a flying state
-# for a quarter of the designs.  The end pins bring the curves to the range's ends; what
-# is left (the head's own error, models without end landmarks) the continuation covers:
-# those two branch ends are continued by the network a little beyond s = 0 / s = 1, for
-# queries inside the training TP range only.
-_END_EXTENSION = 0.1  # in branch_frac (the raw network's gap is <= 0.05 on the shipped surrogate)
-
-
-def _branch_grid(branch: int, m: int, extend: bool, nodes=()) -> tuple[torch.Tensor, torch.Tensor]:
-    """(s nodes, whether each segment lies in the continuation): ``m`` nodes on [0, 1] and
-    ``nodes``, plus with ``extend`` nodes of the same spacing down to -_END_EXTENSION
-    (flying) or up to 1 + _END_EXTENSION (contact)."""
-    s = torch.linspace(0, 1, m)
-    if extend:
-        more = torch.arange(1, math.ceil(_END_EXTENSION * (m - 1)) + 1) / (m - 1)
-        s = torch.cat([-more.flip(0), s]) if branch == 0 else torch.cat([s, 1 + more])
-    s = torch.unique(torch.cat([s, torch.tensor(list(nodes), dtype=s.dtype)]))  # sorted
-    ext = s[1:] <= 0 if branch == 0 else s[:-1] >= 1
-    return s, ext & extend
-
-
-_WIGGLE_NM = 0.1  # a curve that stays this close to the query TP between two roots only wiggles
-
-
-def _wiggle_roots(qi, j, p, g) -> torch.Tensor:
-    """Which roots (query qi, segment j, sorted by query then segment; P(stable) p) to drop:
-    the later of two consecutive roots of a query on one branch with the same predicted
-    stability, where the curve between them (g = TP(s) - query at the nodes) stays within
-    _WIGGLE_NM of the query -- a wiggle of the network well inside its TP error (~0.2 nm),
-    not a second equilibrium (the shipped dataset's branches have none such: a branch gives
-    two states at one TP only on either side of a fold, which differ in stability)."""
-    drop = torch.zeros(len(qi), dtype=torch.bool)
-    same = torch.nonzero((qi[1:] == qi[:-1]) & ((p[1:] >= 0.5) == (p[:-1] >= 0.5))).flatten()
-    for r in same.tolist():
-        between = g[qi[r], int(j[r]) + 1:int(j[r + 1]) + 1]  # the nodes between the two roots
-        if between.abs().max() < _WIGGLE_NM:
-            drop[r + 1] = True
-    return drop
-
-
-def _continued_crossings(cross, g, ext, branch, inside):
-    """Crossings (Q, segments) with the continuation's kept only where it belongs: for a
-    query inside the TP range beyond the curve's end (g = TP(s) - query at the end node
-    > 0 before the flying branch's start, < 0 past the contact branch's top), the one
-    nearest the end (the continued curve may bend back: no second state from that).  A
-    root exactly at the end node is the last in-range segment's."""
-    n_seg = ext.numel()
-    k = int(ext.sum())
-    idx = torch.arange(n_seg)
-    if branch == 0:  # continuation before s = 0: segments 0 .. k-1, the end node k
-        end = g[:, k]
-        beyond = inside & (end > 0)
-        ce = cross & ext & beyond[:, None]
-        keep = torch.where(ce, idx, -1).max(1).values
-    else:  # continuation past s = 1: segments n_seg-k .. n_seg-1, the end node n_seg-k
-        end = g[:, n_seg - k]
-        beyond = inside & (end < 0)
-        ce = cross & ext & beyond[:, None]
-        keep = torch.where(ce, idx, n_seg).min(1).values
-    out = (cross & ~ext) | (ce & (idx[None] == keep[:, None]))
-    if branch == 1:
-        out[:, n_seg - k - 1] |= end == 0  # the top's own root (its segment is the continuation's)
-    return out
-
-
-def _ensemble_stats(y: torch.Tensor, logit: torch.Tensor):
-    """Over the members (dim 0): target means, population stds, mean P(stable)."""
-    return y.mean(0), _pop_std(y), torch.sigmoid(logit).mean(0)
-
-
-def _pop_std(x: torch.Tensor) -> torch.Tensor:
-    """Population std over the members (dim 0); 0 for a one-member ensemble (torch's own
-    warns there)."""
-    return (x - x.mean(0)).square().mean(0).sqrt()
-
-
-def _unique_rows(d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(unique rows, inverse) of a float32 design matrix; for up to two columns through one
-    int64 key per row (a 1-D sort: several times faster than ``torch.unique(dim=0)``)."""
-    if not len(d):
-        return d, torch.zeros(0, dtype=torch.long)
-    if d.shape[1] > 2:
-        return torch.unique(d, dim=0, return_inverse=True)
-    bits = d.contiguous().view(torch.int32).to(torch.int64) & 0xFFFFFFFF
-    key = bits[:, 0] if d.shape[1] == 1 else (bits[:, 0] << 32) | bits[:, 1]
-    uk, inv = torch.unique(key, return_inverse=True)
-    first = torch.full((len(uk),), len(d), dtype=torch.long).scatter_reduce(
-        0, inv, torch.arange(len(d)), reduce="amin")
-    return d[first], inv
-
-
-def _secant(lo_s, hi_s, lo_g, hi_g):
-    den = lo_g - hi_g
-    w = torch.where(den != 0, lo_g / torch.where(den != 0, den, torch.ones_like(den)), torch.full_like(den, 0.5))
-    return lo_s + w.clamp(0, 1) * (hi_s - lo_s)
-
-
-def _nanstd(x: torch.Tensor) -> torch.Tensor:
-    """Population std over dim 0 ignoring NaN (NaN where fewer than one value)."""
-    ok = ~torch.isnan(x)
-    n = ok.sum(0)
-    mean = torch.where(ok, x, torch.zeros_like(x)).sum(0) / n.clamp(min=1)
-    var = torch.where(ok, (x - mean) ** 2, torch.zeros_like(x)).sum(0) / n.clamp(min=1)
-    return torch.where(n > 0, var.sqrt(), torch.full_like(mean, math.nan))
 
 
 def _np(v):

@@ -21,7 +21,8 @@ from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.cli import LightningCLI
 
 from physics.files import atomic_write_text
-from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule, first_loss_row
+from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
+from surrogate.landmarks import first_loss_row
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure
 from surrogate.predict import Surrogate

@@ -100,38 +100,21 @@ def solver_space(model) -> dict:
 
 
 def design_columns(model, designs) -> dict:
-    """The surrogate's design parameters from ``designs`` (a dict of arrays or a
-    DataFrame; numpy or torch), broadcast together and flattened to one row per design,
-    as float64 arrays; a clear error for a missing, non-finite or non-positive value."""
-    from surrogate.predict import check_physical
+    """The design parameters of ``model`` (a :class:`surrogate.predict.Surrogate`, or
+    anything with its ``design_parameters`` and ``metadata``) from ``designs``, validated
+    and flattened (:func:`surrogate.predict.parse_designs`; no TP here)."""
+    from surrogate.predict import parse_designs
 
-    if hasattr(designs, "columns") and hasattr(designs, "to_numpy"):
-        designs = {c: designs[c].to_numpy() for c in designs.columns}
-    if not isinstance(designs, dict):
-        raise TypeError(f"designs must be a dict of arrays (or a DataFrame), got {type(designs).__name__}")
-    if "tp_nm" in designs:
-        raise ValueError("designs here are without tp_nm (the boundaries are found along TP)")
-    names = list(model.design_parameters)
-    missing = [c for c in names if c not in designs]
-    if missing:
-        raise ValueError(f"missing design parameter(s) {missing}")
-    cols = np.broadcast_arrays(*[np.asarray(_numpy(designs[c]), dtype=np.float64) for c in names])
-    flat = {c: v.reshape(-1) for c, v in zip(names, cols)}
-    for c, v in flat.items():
-        check_physical(c, v)
-    return flat
+    fixed = (getattr(model, "metadata", None) or {}).get("fixed_parameters", {})
+    return parse_designs(model.design_parameters, designs, need_tp=False, allow_tp=False, fixed=fixed)[0]
 
 
 def _design_rows(model, designs) -> list[dict]:
+    """One dict per design of ``designs`` (validated by the one query parser,
+    :func:`surrogate.predict.parse_designs`; no TP here)."""
     cols = design_columns(model, designs)
     n = len(next(iter(cols.values()))) if cols else 0
     return [{c: float(v[i]) for c, v in cols.items()} for i in range(n)]
-
-
-def _numpy(v):
-    import torch
-
-    return v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else v
 
 
 def _key(space: dict, design: dict) -> str:

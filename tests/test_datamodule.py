@@ -108,7 +108,7 @@ def test_a_landmark_no_training_design_has_is_not_predicted(small_dataset):
     """The small dataset's sweeps stop at TP 12 nm, before any onset or contact: its
     surrogate predicts no onset, end or top (NaN, not exp(0) = 1 nm from an empty fit) and
     pins its curves to the flying start only.  Reference: the dataset's own rows."""
-    from surrogate.data import LANDMARKS
+    from surrogate.landmarks import LANDMARKS
     from surrogate.model import SurrogateMLP
     from surrogate.predict import Surrogate
 
@@ -118,6 +118,7 @@ def test_a_landmark_no_training_design_has_is_not_predicted(small_dataset):
     assert present["start_tp_nm"] and present["start_min_spacing_nm"]
     assert not any(present[k] for k in ("onset_tp_nm", "end_tp_nm", "top_tp_nm"))
     m = SurrogateMLP(inputs=dm.inputs, targets=dm.targets, normalization=dm.normalization, hidden=8, layers=1)
+    m.fit_landmark_baseline(*dm.train_landmarks)  # what training does (SurrogateMLP.setup)
     sur = Surrogate.from_members([m], {"fixed_parameters": {}, "tp_range": [0.0, 12.0]})
     design = {"lube_nm": np.array([1.0]), "steepness": np.array([1.0])}
     b = sur.boundaries(design)

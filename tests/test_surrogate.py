@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, LANDMARKS, EquilibriumDataModule, add_branch_frac
+from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, EquilibriumDataModule, add_branch_frac
+from surrogate.landmarks import LANDMARKS
 from surrogate.model import SurrogateMLP
 from surrogate.predict import Surrogate
 from surrogate.store import load_checkpoint
@@ -84,7 +85,7 @@ def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
     """Reference: closed-form polynomials.  A quadratic of three variables (10 terms) is
     recovered exactly from 12 designs; from 6 designs the fit is linear (4 terms), which
     recovers a linear function exactly; a design without the landmark (NaN) is left out."""
-    from surrogate.data import landmark_baseline, poly_features
+    from surrogate.landmarks import landmark_baseline, poly_features
 
     rng = np.random.default_rng(0)
     z = rng.uniform(-1.5, 1.5, (12, 3))
@@ -126,7 +127,7 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     baseline alone; the stacked ensemble (members of different baseline degree) equals its
     members one by one.  (Four landmarks, the boundaries only, as a checkpoint of the
     version before the start and top landmarks has: such a member is built to fit.)"""
-    from surrogate.data import LANDMARK_LOG, poly_features
+    from surrogate.landmarks import LANDMARK_LOG, poly_features
     from surrogate.model import StackedEnsemble
 
     rng = np.random.default_rng(1)
@@ -153,7 +154,7 @@ def test_a_checkpoint_with_the_four_boundary_landmarks_still_loads_and_predicts(
     """A member saved before the sweep-end landmarks (its normalization names four, its
     state dict has no ``landmark_residual``) loads and predicts; its curves are pinned at
     the boundaries only.  Reference: the members' own landmark head."""
-    from surrogate.data import LANDMARK_LOG
+    from surrogate.landmarks import LANDMARK_LOG
 
     nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": list(LANDMARKS[:4]),
           "d_mean": [0.0, 0.0], "d_std": [0.2, 0.2], "l_mean": [3.0, 2.5, 2.0, -1.0], "l_std": [0.1] * 4,
@@ -210,7 +211,9 @@ def test_normalization_is_in_the_checkpoint_and_used_on_load(tmp_path):
     ckpt = tmp_path / "m.ckpt"
     trainer.save_checkpoint(ckpt)
     loaded = load_checkpoint(ckpt)  # weights-only (surrogate.store)
-    assert loaded.hparams.normalization == dm.normalization
+    # the DataModule's statistics, and the baseline the model fitted to its training designs
+    assert {k: loaded.hparams.normalization[k] for k in dm.normalization} == dm.normalization
+    assert {"l_poly", "l_poly_degree", "l_res"} <= set(loaded.hparams.normalization)
     np.testing.assert_allclose(loaded.y_std.numpy(), dm.normalization["y_std"], rtol=1e-6)
     x = torch.tensor([[1.0, 1.0, 0.0, 0.3]])
     y, _ = loaded.predict_physical(x)
@@ -433,15 +436,15 @@ def test_a_wiggle_of_the_curve_is_not_a_second_state():
     stability, the later is dropped when the curve between them stays within 0.1 nm of the
     query TP (g = TP - query at the nodes); not when it strays further, nor when the
     stabilities differ (the two sides of a fold)."""
-    from surrogate.predict import _wiggle_roots
+    from surrogate.roots import wiggle_roots
 
     g = torch.tensor([[-1.0, 0.5, -0.02, 0.03, 1.0, 2.0]])
     qi, j = torch.tensor([0, 0, 0]), torch.tensor([0, 1, 2])
-    assert _wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.9]), g).tolist() == [False, False, True]
-    assert _wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.1]), g).tolist() == [False, False, False]
+    assert wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.9]), g).tolist() == [False, False, True]
+    assert wiggle_roots(qi, j, torch.tensor([0.9, 0.9, 0.1]), g).tolist() == [False, False, False]
     g2 = torch.tensor([[-1.0, 0.5, -0.02, 0.03, 1.0, 2.0], [-1.0, -0.05, 0.04, -0.5, 1.0, 2.0]])
     qi2, j2 = torch.tensor([0, 1, 1, 1]), torch.tensor([2, 1, 2, 3])  # query 1: a wiggle, then a real excursion
-    assert _wiggle_roots(qi2, j2, torch.full((4,), 0.9), g2).tolist() == [False, False, True, False]
+    assert wiggle_roots(qi2, j2, torch.full((4,), 0.9), g2).tolist() == [False, False, True, False]
 
 
 def test_unknown_or_missing_design_parameter_is_a_clear_error(parabola):

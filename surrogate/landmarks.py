@@ -1,0 +1,216 @@
+"""The landmarks: the points of each design the surrogate learns with its own head, and
+how the branch curves are pinned to them.
+
+A design's landmarks are its stability boundaries (the onset: the flying branch's fold;
+the end: where the contact branch, followed down in TP, loses stability) and the sweep's
+two ends (start: the flying state at the low end of the TP range; top: the contact state
+at its top), each as TP and d*.  This module holds all that is said about them: their
+names, which are fitted in log and which get a learned residual (:data:`LANDMARKS`,
+:data:`LANDMARK_LOG`, :data:`LANDMARK_RESIDUAL`), where they sit along the branch
+coordinate (:data:`FLYING_KNOTS`, :data:`CONTACT_KNOTS`), the table of them read from a
+dataset (:func:`landmark_table`, with :func:`first_loss_row`), the polynomial baseline the
+head starts from (:func:`landmark_baseline`) and the pins that make each member's curves
+pass through its landmarks (:func:`pin_curves`).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import torch
+
+# the points learned per design, and which are fitted in log (TP > 0 at onset and end): the
+# boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
+# in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
+# of the TP range, e.g. the fly height with the heater off; top: the contact state at the
+# top of the range), to which the branch curves are pinned
+LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
+             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm")
+LANDMARK_LOG = (True, False, True, False, False, False, False, False)
+# the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
+# polynomial baseline alone (a quadratic in the log design misses the shipped designs'
+# start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
+# the boundaries' only
+LANDMARK_RESIDUAL = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm")
+
+
+# where the landmarks of a branch sit in ``branch_frac``: flying (TP = 0, fold, end of the
+# trace); contact (low-TP end of the trace, loss of stability going down, jump point, top)
+FLYING_KNOTS = (0.0, 0.5, 1.0)
+CONTACT_KNOTS = (0.0, 0.05, 0.5, 1.0)
+
+
+def first_loss_row(bounds: dict, design_id, kind: str) -> int | None:
+    """The row of a dataset's boundaries table where branch ``kind`` (``"flying"``,
+    ``"contact_down"``, ...) of design ``design_id`` first loses stability (stable before,
+    unstable after, in the direction it was traced), or None: the onset on ``"flying"``,
+    the end on ``"contact_down"``."""
+    r = np.flatnonzero((bounds["design_id"] == design_id) & (bounds["branch_kind"] == kind)
+                       & bounds["stable_before"].astype(bool) & ~bounds["stable_after"].astype(bool))
+    return int(r[0]) if len(r) else None
+
+
+def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
+    """One row per design of ``pts`` (with ``branch_frac``): ``design_id``, the design
+    ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
+    of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
+    the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
+    ``branch_frac`` 1).  NaN where a design has none."""
+    ids = np.unique(pts["design_id"])
+    first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
+    out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
+    for which, kind in (("onset", "flying"), ("end", "contact_down")):
+        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
+        for j, i in enumerate(ids):
+            r = first_loss_row(bounds, i, kind)
+            if r is not None:
+                tp[j], ds[j] = bounds["tp_nm"][r], bounds["min_spacing_nm"][r]
+        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    for which, kind, pick in (("start", "flying", np.argmin), ("top", "contact_up", np.argmax)):
+        tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
+        for j, i in enumerate(ids):
+            r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == kind))
+            if len(r):
+                k = r[pick(pts["branch_frac"][r])]
+                tp[j], ds[j] = pts["tp_nm"][k], pts["min_spacing_nm"][k]
+        out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    return out
+
+
+def landmark_transform(values: np.ndarray) -> np.ndarray:
+    """(..., n_landmarks) landmarks -> the space they are fitted in (log TP at onset and end)."""
+    v = np.array(values, dtype=np.float64, copy=True)
+    for i, lg in enumerate(LANDMARK_LOG):
+        if lg:
+            v[..., i] = np.log(np.maximum(v[..., i], 1e-6))
+    return v
+
+
+def poly_terms(n: int, degree: int) -> list[tuple[int, ...]]:
+    """Monomials of ``n`` variables up to ``degree``, as index tuples (``()`` = 1)."""
+    return [c for d in range(degree + 1) for c in itertools.combinations_with_replacement(range(n), d)]
+
+
+def poly_features(z, degree: int):
+    """(..., n) -> (..., n_terms) monomials of :func:`poly_terms` (numpy or torch)."""
+    xp = torch if isinstance(z, torch.Tensor) else np
+    one = xp.ones_like(z[..., 0]) if z.shape[-1] else xp.ones(z.shape[:-1], dtype=z.dtype)
+    cols = []
+    for c in poly_terms(z.shape[-1], degree):
+        col = one
+        for i in c:
+            col = col * z[..., i]
+        cols.append(col)
+    return xp.stack(cols, -1)
+
+
+def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4) -> dict:
+    """Polynomial least-squares fit of each normalized landmark (columns of ``ln``, NaN =
+    none) over the normalized log design ``dn``: the highest degree <= ``max_degree`` with
+    no more terms (in the inputs that vary) than designs having that landmark (so 5 designs
+    of three parameters get a linear fit, 10 a full quadratic), a small ridge on all but the
+    constant (which also zeroes the terms of a constant input).  The landmark
+    head learns the residual.  Returns ``l_poly`` (n_terms(max_degree), n_landmarks) and
+    ``l_res`` (the residuals' RMS per landmark, the scale of the head's correction, at least
+    1e-3)."""
+    n_d = dn.shape[1]
+    terms = poly_terms(n_d, max_degree)
+    w = np.zeros((len(terms), ln.shape[1]))
+    res = np.ones(ln.shape[1])
+    for j in range(ln.shape[1]):
+        ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
+        if not ok.any():
+            continue
+        n_var = int(np.sum(np.ptp(dn[ok], axis=0) > 0))  # a constant input adds no information
+        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
+        k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
+        f = poly_features(dn[ok], deg)
+        pen = ridge * np.eye(k)
+        pen[0, 0] = 0.0
+        w[:k, j] = np.linalg.solve(f.T @ f + pen, f.T @ ln[ok, j])
+        r = ln[ok, j] - f @ w[:k, j]
+        res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
+    return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist()}
+
+
+# How each branch is pinned to the landmark head: per branch a list of pins, the boundary
+# first (onset: the flying branch's fold; end: the contact branch's loss of stability), then
+# the sweep's end on that branch (start: the flying state at the low end of the TP range,
+# s = 0; top: the contact state at its top, s = 1).  Each pin: the landmark's position
+# ``s`` and the knots around it (the bump's support), target -> column of LANDMARKS,
+# whether TP is stationary there (the onset is the fold of the flying branch: dTP/ds = 0)
+# and whether P(stable) = 1/2 there (the boundaries).
+_H = 0.01  # half-step of the central difference for dTP/ds at the fold
+
+
+def _pin_spec(at, knots, which, stationary, boundary):
+    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm."""
+    return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
+            "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
+                        "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
+            "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
+
+
+# The end pins act over a short stretch of the branch coordinate only: the network's error
+# at the ends is local, and the width keeps TP(s) monotone at the top, where the raw curve
+# can miss the end value by ~1 nm.
+_END_PIN_WIDTH = 0.1
+PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
+             _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
+         1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
+             _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
+
+
+_SLOPE_HALF_WIDTH = 0.05  # support of the slope correction around the fold (in branch_frac)
+
+
+def _bump(s: torch.Tensor, knots, at: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(w, v): w = (1 - x^2)^2 with x the distance from ``at`` scaled by the gap to the
+    neighbouring knot on that side (w(at) = 1, w'(at) = 0, w = w' = 0 at the neighbours),
+    and v = (s - at) (1 - y^2)^2 with y = (s - at) / ``_SLOPE_HALF_WIDTH`` (v(at) = 0,
+    v'(at) = 1, zero outside a narrow window, so the slope correction stays local)."""
+    k = list(knots)
+    i = k.index(at)
+    lo = k[i - 1] if i > 0 else at - 1.0
+    hi = k[i + 1] if i < len(k) - 1 else at + 1.0
+    x = torch.where(s < at, (s - at) / (at - lo), (s - at) / (hi - at))
+    w = torch.where(x.abs() < 1, (1 - x**2) ** 2, torch.zeros_like(x))
+    y = (s - at) / _SLOPE_HALF_WIDTH
+    v = torch.where(y.abs() < 1, (s - at) * (1 - y**2) ** 2, torch.zeros_like(y))
+    return w, v
+
+
+def pin_curves(pins: list, s, y, logit, lmk, targets):
+    """Pin the members' curves (y (K, U, M + P, T), logit (K, U, M + P); the last P columns
+    are the network at the pins' probes, in order) to their landmarks lmk (K, U, L): at each
+    landmark's position TP and d* take the head's values; at a boundary the stability logit
+    is 0 (P(stable) = 1/2), and at the onset dTP/ds = 0 (so the fold is there too).  The
+    corrections are smooth bumps (:func:`_bump`) that vanish, with zero slope, at the
+    neighbouring knots of the pin (a boundary's: the branch's landmark positions, where the
+    other pins sit; an end's: ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
+    curves away from the landmarks are the network's.  A pin whose landmark the head does
+    not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
+    designs had it), is skipped.
+    (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
+    d* at a given TP worse -- it slides the curve along itself.)"""
+    m = s.shape[1]
+    out, logit_out = y[:, :, :m].clone(), logit[:, :, :m].clone()
+    col = m
+    for pin in pins:
+        n = len(pin["probe"])
+        probe, logit_at = y[:, :, col:col + n], logit[:, :, col]
+        col += n
+        if max(pin["targets"].values()) >= lmk.shape[-1]:
+            continue
+        w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
+        has = torch.isfinite(lmk[..., pin["targets"]["tp_nm"]])[..., None]  # (K, U, 1): NaN = no such landmark
+        if pin["boundary"]:
+            logit_out -= torch.where(has, logit_at[..., None] * w, 0.0)
+        for t, j in pin["targets"].items():
+            i = targets.index(t)
+            out[..., i] += torch.where(has, (lmk[..., j] - probe[:, :, 0, i])[..., None] * w, 0.0)
+            if pin["stationary"] and t == "tp_nm":
+                slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
+                out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
+    return out, logit_out
