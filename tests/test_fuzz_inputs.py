@@ -273,7 +273,8 @@ def mutated_json(draw):
             del parent[key]
         elif how == "misspell" and isinstance(key, str):
             parent[misspell(key, draw)] = parent.pop(key)
-        elif how == "scale" and isinstance(parent[key], (int, float)) and not isinstance(parent[key], bool):
+        elif (how == "scale" and isinstance(parent[key], (int, float)) and not isinstance(parent[key], bool)
+              and abs(parent[key]) <= 1e300):  # (an int past the float range, e.g. 10**400, cannot be scaled)
             parent[key] = parent[key] * 10.0 ** draw(st.integers(-12, 12))
         else:
             parent[key] = draw(BAD_VALUES)

@@ -103,6 +103,12 @@ def test_screen_rejects_bad_input(analytic):
         screen(analytic, d, budget=-1)
     with pytest.raises(ValueError, match="missing design parameter"):
         screen(analytic, {"lube_nm": np.array([1.0])})
+    # one parser for predictions, screening and verification: a misspelt parameter and a
+    # TP are errors here too (the screen used to drop unknown names silently)
+    with pytest.raises(ValueError, match=r"unknown design parameter\(s\) \['lube'\]"):
+        screen(analytic, {**d, "lube": np.array([1.1])})
+    with pytest.raises(ValueError, match="without tp_nm"):
+        screen(analytic, {**d, "tp_nm": np.array([5.0])})
 
 
 def test_straddle_acquisition_picks_the_most_uncertain_boundaries(analytic):
