@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="solver processes for the verification")
     ap.add_argument("overrides", nargs="*", help="LightningCLI overrides, e.g. --trainer.max_epochs=50 (after --)")
     a = ap.parse_args(argv)
-    from physics.__main__ import cli_error
+    from physics.report import cli_error
 
     try:
         _check_args(a)  # before the heavy imports: a bad option answers at once

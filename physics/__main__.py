@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from .report import run_command
+
 
 def _cmd_solve(args) -> int:
     from . import GridSettings, load_slider, solve_equilibrium
@@ -155,26 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def cli_error(exc: BaseException) -> int:
-    """The one line (``error: ...`` on stderr) and exit status 2 of an expected error of a
-    command: bad input (ValueError) or a file that cannot be read or written (OSError)."""
-    if isinstance(exc, OSError) and exc.strerror and exc.filename:
-        text = f"{exc.filename}: {exc.strerror}"
-    else:
-        text = str(exc).strip().replace("\n", " ") or type(exc).__name__
-    print(f"error: {text}", file=sys.stderr)
-    return 2
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (ValueError, OSError) as exc:
-        return cli_error(exc)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return run_command(args.func, args)
 
 
 if __name__ == "__main__":

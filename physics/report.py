@@ -1,6 +1,9 @@
-"""Readable text for results (the CLI table)."""
+"""Readable text for the command line: the equilibrium table, and the one-line errors of
+the commands (``python -m physics``, ``python -m surrogate``, ``train.py``)."""
 
 from __future__ import annotations
+
+import sys
 
 import numpy as np
 
@@ -29,3 +32,26 @@ def format_equilibrium(eq) -> str:
     lines.append(f"min eig of sym(K)      {eq.min_sym_eigenvalue:.4e}")
     lines.append(f"stable                 {eq.stable}")
     return "\n".join(lines)
+
+
+def cli_error(exc: BaseException) -> int:
+    """The one line (``error: ...`` on stderr) and exit status 2 of an expected error of a
+    command: bad input (ValueError) or a file that cannot be read or written (OSError)."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        text = f"{exc.filename}: {exc.strerror}"
+    else:
+        text = str(exc).strip().replace("\n", " ") or type(exc).__name__
+    print(f"error: {text}", file=sys.stderr)
+    return 2
+
+
+def run_command(func, args) -> int:
+    """``func(args)``, with an expected error (:func:`cli_error`) as its one line and exit
+    status 2, and Ctrl-C as "interrupted" and status 130."""
+    try:
+        return func(args)
+    except (ValueError, OSError) as exc:  # bad input, a file refused or not found
+        return cli_error(exc)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

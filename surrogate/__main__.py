@@ -122,15 +122,9 @@ def main(argv=None) -> int:
     act.add_argument("--workers", type=int, default=None)
     act.set_defaults(func=_cmd_active)
     a = ap.parse_args(argv)
-    from physics.__main__ import cli_error
+    from physics.report import run_command
 
-    try:
-        return a.func(a)
-    except (ValueError, OSError) as exc:  # bad input, a model folder refused, a file not found
-        return cli_error(exc)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return run_command(a.func, a)
 
 
 if __name__ == "__main__":
