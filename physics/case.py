@@ -8,9 +8,10 @@ the case; its interface force tables are kept with the model
 (:func:`physics.quadrature.interface_forces`), so a case that differs only in its
 interface shares the model.  The solvers take a case: :func:`physics.equilibrium.solve_case`
 and :func:`~physics.equilibrium.pressure_case`, :func:`physics.continuation.sweep_case`,
-:func:`~physics.continuation.trace_case`, :func:`~physics.continuation.locate_case` and
-:func:`~physics.continuation.jump_case`.  The case's own methods call them (they are
-imported when called: those modules come after this one in the data flow), and so do the
+:func:`~physics.continuation.trace_case`, :func:`~physics.continuation.locate_case`,
+:func:`~physics.continuation.jump_case` and :func:`physics.folds.locate_fold`.  The case's
+own methods call them (they are imported when called: those modules come after this one
+in the data flow), and so do the
 keyword forms users call (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
 ...), through :func:`keyword_case`, which keeps the last few cases so that a loop of keyword
 calls on one slider builds its model once.  Design spaces make one case per design
@@ -102,6 +103,13 @@ class Case:
         from .continuation import trace_case
 
         return trace_case(self, tp_nm, settings)
+
+    def fold(self, start, settings=None):
+        """The fold of the branch through ``start``, located directly
+        (:func:`physics.folds.locate_fold`)."""
+        from .folds import locate_fold
+
+        return locate_fold(self, start, settings)
 
     def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0), settings=None,
                margin_nm: float = 1.0, chain_step_nm: float = 5.0):

@@ -1,0 +1,168 @@
+"""Folds of the equilibrium branch located directly (issue 16, first part: the onset).
+
+The onset of instability of a TFC slider is the fold of its flying branch in the
+protrusion TP: there the attitude Jacobian of the force balance with the pressure
+eliminated, S_qq = dG/dq (the 3 x 3 Schur complement the Newton solver and the stiffness
+use), is singular and the branch turns back.  Instead of walking along the branch and
+bisecting det K, :func:`locate_fold` solves for the fold point itself with the minimally
+augmented system (Govaerts; as in MatCont and BifurcationKit.jl)
+
+    R(p, q, TP) = 0,   G(p, q, TP) = 0,   sigma(p, q, TP) = 0,
+
+where sigma is the scalar of the bordered system [[S_qq, b], [c^T, 0]] [phi; sigma] =
+[0; 1] (with the transposed system giving psi).  sigma vanishes exactly where S_qq is
+singular, and its gradient is -psi^T (dS_qq) phi: the derivative of S_qq along each of
+the four free directions (q, TP), with the pressure moving along its sensitivity, is a
+finite difference of the Jacobians (one residual/Jacobian evaluation per direction, no
+factorization: the perturbed Schur complement reuses the point's own LU to first order).
+Newton on (p, q, TP) then takes one sparse factorization per iteration and converges
+quadratically to a regular fold.
+
+The bordering vectors start as the fold's mode, the branch tangent c = S_qq^-1 S_tp (on a
+symmetric slider the smallest singular vector of S_qq may be the roll mode, which leads
+Newton to another singular point), with b from one inverse iteration, and are updated to
+psi, phi.  Far from the fold (a start 1-2 nm below it in TP) the linearized sigma
+overshoots; a trust region on the step (``FoldSettings.radius`` in the solver's scaled
+units, 1 = 10 nm) makes those starts converge too.  What is found is checked: a converged
+point has a singular S_qq (|sigma| small) and satisfies the force balance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .equilibrium import (
+    N_VARS,
+    NM,
+    Equilibrium,
+    NewtonResult,
+    SolverState,
+    _step_limit,
+    _var_scale,
+    build_equilibrium,
+    force_balance,
+)
+
+
+@dataclass(frozen=True)
+class FoldSettings:
+    """Newton on the augmented system: stop when the scaled step (1 = 10 nm) is below
+    ``tol`` after at most ``max_iter`` iterations; ``radius`` caps each step (scaled, max
+    norm); ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
+
+    tol: float = 1e-10
+    max_iter: int = 30
+    radius: float = 0.05
+    fd_step: float = 1e-6
+
+    def __post_init__(self):
+        for name in ("tol", "radius", "fd_step"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+
+@dataclass
+class FoldResult:
+    """The fold found by :func:`locate_fold`: its ``tp_nm`` and ``equilibrium`` (the state
+    at the fold: its stiffness is singular), the cost (``iterations``, ``factorizations``:
+    one each per Newton step) and ``history`` (TP nm, sigma, scaled step) per iteration.
+    ``converged`` False: ``message`` says why (``tp_nm`` NaN, the last iterate in
+    ``equilibrium``)."""
+
+    converged: bool
+    tp_nm: float
+    equilibrium: Equilibrium | None
+    iterations: int
+    factorizations: int
+    message: str
+    history: list = field(default_factory=list)
+
+
+def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
+    """The fold of the equilibrium branch through ``start`` (a state near it, on the branch
+    or off it: an equilibrium 1-2 nm below the onset in TP, a neighbour's fold), with TP
+    free, on ``case`` (a :class:`physics.Case`).  See the module docstring."""
+    settings = settings or FoldSettings()
+    state = start.state if isinstance(start, Equilibrium) else start
+    if not isinstance(state, SolverState):
+        raise TypeError(f"start must be an Equilibrium or a SolverState, got {type(start).__name__}")
+    model, cond, forces = case.model, case.conditions, case.interface_forces
+    if state.shape != model.shape:
+        raise ValueError(f"start is on a {state.shape} grid, the case's model on {model.shape}")
+    scale = _var_scale(model)
+    eps = settings.fd_step
+    p, v = state.p.copy(), state.v.copy()
+    history = []
+    message = f"no convergence in {settings.max_iter} iterations"
+    it = 0
+    for it in range(1, settings.max_iter + 1):
+        ev = model.evaluate(p, v)
+        bal = force_balance(model, ev, p, v, cond, forces)
+        try:
+            lu = spla.splu(ev.R_P, permc_spec="COLAMD")
+        except RuntimeError as exc:
+            message = f"singular pressure Jacobian: {exc}"
+            break
+        Rv = ev.R_v * scale
+        Z = lu.solve(np.column_stack([-ev.R, -Rv]))
+        dp0, Zv = Z[:, 0], Z[:, 1:]  # pressure correction, pressure sensitivities to (q, TP)
+        S = bal.G_v * scale + bal.G_P @ Zv  # (3, 4): the reduced Jacobian [S_qq, S_tp]
+        Sqq = S[:, :3]
+        try:
+            # the fold's mode: the branch tangent (it becomes the null vector at the fold),
+            # and one inverse iteration for the left vector
+            c = np.linalg.solve(Sqq, S[:, 3])
+            c /= np.linalg.norm(c)
+            b = np.linalg.solve(Sqq.T, c)
+            b /= np.linalg.norm(b)
+            M = np.block([[Sqq, b[:, None]], [c[None, :], np.zeros((1, 1))]])
+            unit = np.array([0.0, 0.0, 0.0, 1.0])
+            sol = np.linalg.solve(M, unit)
+            phi, sigma = sol[:3], sol[3]
+            psi = np.linalg.solve(M.T, unit)[:3]
+        except np.linalg.LinAlgError:
+            message = "singular bordered system (the start is not near a regular fold)"
+            break
+        # d sigma / d z_k = -psi^T (d S_qq / d z_k) phi along (pressure sensitivity, e_k)
+        u0 = lu.solve(Rv[:, :3] @ phi)
+        s_phi = (bal.G_v[:, :3] * scale[:3]) @ phi - bal.G_P @ u0
+        grad = np.zeros(N_VARS)
+        for k in range(N_VARS):
+            vk = v.copy()
+            vk[k] += eps * scale[k]
+            pk = p + eps * Zv[:, k]
+            evk = model.evaluate(pk, vk)
+            balk = force_balance(model, evk, pk, vk, cond, forces)
+            u = lu.solve((evk.R_v[:, :3] * scale[:3]) @ phi)
+            u -= lu.solve((evk.R_P - ev.R_P) @ u)  # (R_P + dR_P)^-1 to first order
+            grad[k] = -psi @ ((balk.G_v[:, :3] * scale[:3]) @ phi - balk.G_P @ u - s_phi) / eps
+        try:
+            dz = np.linalg.solve(np.vstack([S, grad]), np.append(-bal.G - bal.G_P @ dp0, -sigma))
+        except np.linalg.LinAlgError:
+            message = "singular augmented system (a degenerate fold, e.g. a cusp)"
+            break
+        if not np.all(np.isfinite(dz)):
+            message = "non-finite Newton step"
+            break
+        step = float(np.abs(dz).max())
+        if step > settings.radius:  # trust region: far from the fold the linearized sigma overshoots
+            dz *= settings.radius / step
+        dp = dp0 + Zv @ dz
+        dv = dz * scale
+        alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
+        p, v = p + alpha * dp, v + alpha * dv
+        history.append((float(v[3] / NM), float(sigma), step))
+        if alpha == 1.0 and step < settings.tol:  # (the stiffness from the last factorization, < tol away)
+            nr = NewtonResult(p, v, True, it, it, "converged: fold", lu, ev, bal)
+            eq = build_equilibrium(model, cond, nr, float(v[3] / NM), forces)
+            return FoldResult(True, float(v[3] / NM), eq, it, it, "converged: fold", history)
+    nr = NewtonResult(p, v, False, it, it, message)
+    return FoldResult(False, math.nan, build_equilibrium(model, cond, nr, float(v[3] / NM), forces), it, it,
+                      message, history)

@@ -1,0 +1,65 @@
+"""The onset located directly (physics.folds.locate_fold, issue 16's first part).
+
+References: the fold located by the continuation's own search (pseudo-arclength through
+the fold, the change of sign of det K bisected to ContinuationSettings.boundary_tol =
+0.01 nm), the singularity of the stiffness there (one eigenvalue ~0, the others those of
+the flying state), and Newton's quadratic convergence (few iterations from a step of 1e-3
+to 1e-10)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import physics
+from physics.folds import FoldSettings, locate_fold
+
+GRID = physics.GridSettings(nx=41, ny=31)
+
+
+@pytest.fixture(scope="module")
+def onset():
+    case = physics.Case(physics.load_slider(), grid=GRID, interface=physics.InterfaceParams())
+    br = case.sweep((15.0, 40.0), start=case.solve(15.0), max_boundaries=1)
+    assert br.first_loss is not None and br.first_loss.kind == "fold"
+    return case, br.first_loss
+
+
+@pytest.mark.parametrize("below_nm", [1.5])
+def test_the_fold_solved_for_is_the_continuations_onset(onset, below_nm):
+    case, bd = onset
+    start = case.solve(bd.tp_nm - below_nm)
+    assert start.converged and start.stable
+    r = case.fold(start)
+    assert r.converged, r.message
+    assert abs(r.tp_nm - bd.tp_nm) < physics.ContinuationSettings().boundary_tol
+    assert abs(r.equilibrium.min_spacing_nm - bd.min_spacing_nm) < 0.01
+    eig = np.sort(np.abs(r.equilibrium.eigenvalues.real))
+    assert eig[0] < 1e-6 * eig[1]  # singular stiffness: the fold
+    assert r.factorizations <= 15  # today's search: ~17 equilibria, ~50 factorizations
+    steps = [h[2] for h in r.history]
+    first_small = next(i for i, s in enumerate(steps) if s < 1e-3)
+    assert len(steps) - first_small <= 5  # quadratic: 1e-3 -> 1e-10 in a few steps
+
+
+def test_no_fold_nearby_is_said_not_raised():
+    """On air alone the slider has no fold near TP = 20 nm: the search ends unconverged,
+    with a message and a NaN TP."""
+    air = physics.Case(physics.load_slider(), grid=GRID)
+    r = locate_fold(air, air.solve(20.0), FoldSettings(max_iter=6))
+    assert not r.converged and np.isnan(r.tp_nm) and "no convergence in 6 iterations" in r.message
+    assert r.equilibrium is not None and not r.equilibrium.converged
+
+
+def test_fold_settings_and_start_are_checked(onset):
+    case, _ = onset
+    for bad, match in ((dict(tol=0.0), "tol must be a positive number, got 0.0"),
+                       (dict(radius=float("nan")), "radius must be a positive number, got nan"),
+                       (dict(max_iter=0), "max_iter must be an integer >= 1, got 0")):
+        with pytest.raises(ValueError, match=match):
+            FoldSettings(**bad)
+    with pytest.raises(TypeError, match="start must be an Equilibrium or a SolverState, got dict"):
+        locate_fold(case, {})
+    other = physics.Case(physics.load_slider(), grid=physics.GridSettings(nx=21, ny=17))
+    with pytest.raises(ValueError, match="grid"):
+        locate_fold(case, other.solve(5.0))
