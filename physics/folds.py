@@ -18,13 +18,15 @@ factorization: the perturbed Schur complement reuses the point's own LU to first
 Newton on (p, q, TP) then takes one sparse factorization per iteration and converges
 quadratically to a regular fold.
 
-The bordering vectors start as the fold's mode, the branch tangent c = S_qq^-1 S_tp (on a
-symmetric slider the smallest singular vector of S_qq may be the roll mode, which leads
-Newton to another singular point), with b from one inverse iteration, and are updated to
-psi, phi.  Far from the fold (a start 1-2 nm below it in TP) the linearized sigma
-overshoots; a trust region on the step (``FoldSettings.radius`` in the solver's scaled
-units, 1 = 10 nm) makes those starts converge too.  What is found is checked: a converged
-point has a singular S_qq (|sigma| small) and satisfies the force balance.
+The bordering vectors follow the fold's mode: c is the branch tangent S_qq^-1 S_tp (the
+direction that becomes the null vector at the fold) and b one inverse iteration from it,
+recomputed at every iteration.  The smallest singular vector of S_qq, or updating b, c to
+psi, phi (an inverse iteration that drifts to the softest mode), can pick the roll mode
+of a symmetric slider instead and lead Newton to another singular point.  Far from the
+fold (a start 1-2 nm below it in TP) the linearized sigma overshoots; a trust region on
+the step (``FoldSettings.radius`` in the solver's scaled units, 1 = 10 nm) makes those
+starts converge too.  Converged means a full Newton step below ``FoldSettings.tol``: the
+force balance holds and S_qq is singular to Newton's precision.
 """
 
 from __future__ import annotations
