@@ -90,7 +90,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .equilibrium import RECORD_COLUMNS, RECORD_FORCES
+from .equilibrium import RECORD_COLUMNS
 from .files import (
     FolderLockedError,
     atomic_target,
@@ -104,8 +104,7 @@ from .jobs import run_parallel
 SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
 BRANCH_KINDS = ("flying", "contact_up", "contact_down")
-FORCE_COLUMNS = RECORD_FORCES
-OUTPUT_COLUMNS = RECORD_COLUMNS
+OUTPUT_COLUMNS = RECORD_COLUMNS  # the points table's solver columns
 MAX_GRID_NODES = 10001  # per direction: a design space asking for more would not fit in memory
 
 

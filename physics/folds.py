@@ -47,6 +47,7 @@ from .equilibrium import (
     _var_scale,
     build_equilibrium,
     force_balance,
+    sensitivity,
 )
 
 
@@ -112,10 +113,11 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
         except RuntimeError as exc:
             message = f"singular pressure Jacobian: {exc}"
             break
+        nr = NewtonResult(p, v, True, it, it, "", lu, ev, bal)
+        G_v, P_v = sensitivity(nr)  # the Schur complement and pressure sensitivities, SI
+        S, Zv = G_v * scale, P_v * scale  # scaled: the reduced Jacobian [S_qq, S_tp] (3, 4)
+        dp0 = lu.solve(-ev.R)  # the pressure correction
         Rv = ev.R_v * scale
-        Z = lu.solve(np.column_stack([-ev.R, -Rv]))
-        dp0, Zv = Z[:, 0], Z[:, 1:]  # pressure correction, pressure sensitivities to (q, TP)
-        S = bal.G_v * scale + bal.G_P @ Zv  # (3, 4): the reduced Jacobian [S_qq, S_tp]
         Sqq = S[:, :3]
         try:
             # the fold's mode: the branch tangent (it becomes the null vector at the fold),
@@ -162,7 +164,7 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
         p, v = p + alpha * dp, v + alpha * dv
         history.append((float(v[3] / NM), float(sigma), step))
         if alpha == 1.0 and step < settings.tol:  # (the stiffness from the last factorization, < tol away)
-            nr = NewtonResult(p, v, True, it, it, "converged: fold", lu, ev, bal)
+            nr = NewtonResult(p, v, True, it, it, "converged: fold", lu, ev, bal, nr.sens)
             eq = build_equilibrium(model, cond, nr, float(v[3] / NM), forces)
             return FoldResult(True, float(v[3] / NM), eq, it, it, "converged: fold", history)
     nr = NewtonResult(p, v, False, it, it, message)

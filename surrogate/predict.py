@@ -206,14 +206,11 @@ class Surrogate:
         return cls.from_members(members, meta)
 
     # -- inputs ---------------------------------------------------------------------------
-    def design_columns(self, designs, tp_nm=None, need_tp: bool = True, allow_tp: bool = True):
-        """:func:`parse_designs` for this surrogate (its design parameters and fixed values)."""
-        return parse_designs(self.design_parameters, designs, tp_nm, need_tp, allow_tp,
-                             self.metadata.get("fixed_parameters", {}))
-
     def _parse(self, designs, tp_nm=None, need_tp: bool = True):
-        """-> (design matrix (Q, nd) float32, tp (Q,) float32 or None, broadcast shape, torch?)"""
-        columns, tp, shape, as_torch = self.design_columns(designs, tp_nm, need_tp)
+        """:func:`parse_designs` for this surrogate -> (design matrix (Q, nd) float32, tp (Q,)
+        float32 or None, broadcast shape, torch?)"""
+        columns, tp, shape, as_torch = parse_designs(self.design_parameters, designs, tp_nm, need_tp,
+                                                     fixed=self.metadata.get("fixed_parameters", {}))
         d = torch.from_numpy(np.stack([columns[c] for c in self.design_parameters], 1)).float()
         return d, None if tp is None else torch.from_numpy(tp).float(), shape, as_torch
 

@@ -50,7 +50,6 @@ class Verification:
         return len(self.rows)
 
 
-
 def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
                   margin_nm: float = 1.0) -> dict:
     """Locate one design's boundaries near guesses (runs in a worker; see
