@@ -84,6 +84,39 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
+def _cmd_diagram(args) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from .dataset import DesignSpace
+    from .diagram import parse_design_values, parse_vary, stability_diagram, write_diagram
+
+    name, lo, hi = parse_vary(args.vary)
+    if args.points < 2:
+        raise ValueError(f"--points must be >= 2, got {args.points}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.space:
+        space = DesignSpace.load(args.space)
+    else:
+        space = DesignSpace(name="diagram", parameters={"tp_nm": [0.0, args.tp_max]}, slider=args.slider)
+    grid = dict(space.grid)
+    grid.update({k: v for k, v in (("nx", args.nx), ("ny", args.ny)) if v is not None})
+    space = dataclasses.replace(space, grid=grid)
+    fixed = {k: v for k, v in space.parameters.items() if k != "tp_nm" and not isinstance(v, (list, tuple))}
+    fixed.update(parse_design_values(args.set))
+    diagram = stability_diagram(space, name, np.linspace(lo, hi, args.points), fixed, progress=True,
+                                workers=args.workers)
+    paths = write_diagram(diagram, args.out)
+    for which in ("onset", "end"):
+        c = diagram[which]
+        span = f"TP {min(c['tp_nm']):.3f}-{max(c['tp_nm']):.3f} nm" if c["tp_nm"] else "no points"
+        print(f"{which}: {len(c['mu'])} points, {span}, {c['status']}" + (f" ({c['message']})" if c["message"] else ""))
+    print(f"wrote {paths['png']}, {paths['json'].name}, {paths['csv'].name} ({diagram['seconds']:.0f} s)")
+    return 0
+
+
 def _cmd_convert(args) -> int:
     from . import load_slider, save_cml
 
@@ -148,6 +181,21 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPUs)")
     ds.add_argument("--limit", type=int, default=None, help="stop after this many new designs")
     ds.set_defaults(func=_cmd_dataset)
+    dg = sub.add_parser("diagram", help="stability diagram: the onset and end of instability followed over one "
+                        "design parameter")
+    dg.add_argument("--vary", required=True, metavar="NAME=LO:HI",
+                    help="the design parameter and its range, e.g. lube_nm=0.6:1.6 or steepness=0.8:1.25")
+    dg.add_argument("--points", type=int, default=41, help="values of the parameter (evenly spaced)")
+    dg.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="another design parameter held at a value (repeatable), e.g. sigma_nm=0.5")
+    dg.add_argument("--space", default=None, help="design-space file: slider, grid, TP range and fixed values")
+    dg.add_argument("--slider", default="femto-public", help="slider without --space (built-in name or JSON)")
+    dg.add_argument("--tp-max", type=float, default=45.0, help="upper end of TP without --space (nm)")
+    dg.add_argument("--nx", type=int, default=None, help="grid nodes along the length (default 81 or the space's)")
+    dg.add_argument("--ny", type=int, default=None, help="grid nodes across the width (default 61 or the space's)")
+    dg.add_argument("--workers", type=int, default=2, help="processes: the two boundaries in parallel (1: serial)")
+    dg.add_argument("--out", default="diagrams", help="output folder")
+    dg.set_defaults(func=_cmd_diagram)
     cv = sub.add_parser("convert", help="convert a slider between the JSON and the CML Air (rail.dat/run.dat) forms")
     cv.add_argument("source", help="JSON slider (or built-in name), or CML rail.dat / folder")
     cv.add_argument("dest", help="folder for rail.dat + run.dat, or a .json file")

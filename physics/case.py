@@ -9,10 +9,10 @@ the case; its interface force tables are kept with the model
 interface shares the model.  The solvers take a case: :func:`physics.equilibrium.solve_case`
 and :func:`~physics.equilibrium.pressure_case`, :func:`physics.continuation.sweep_case`,
 :func:`~physics.continuation.trace_case`, :func:`~physics.continuation.locate_case`,
-:func:`~physics.continuation.jump_case` and :func:`physics.folds.locate_fold`.  The case's
-own methods call them (they are imported when called: those modules come after this one
-in the data flow), and so do the
-keyword forms users call (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
+:func:`~physics.continuation.jump_case`, :func:`physics.folds.locate_fold` and
+:func:`~physics.folds.locate_end`.  The case's own methods call them (they are imported
+when called: those modules come after this one in the data flow), and so do the keyword
+forms users call (:func:`physics.solve_equilibrium`, :func:`physics.sweep_protrusion`,
 ...), through :func:`keyword_case`, which keeps the last few cases so that a loop of keyword
 calls on one slider builds its model once.  Design spaces make one case per design
 (:func:`physics.dataset.design_case`).
@@ -111,12 +111,19 @@ class Case:
 
         return locate_fold(self, start, settings)
 
+    def end(self, start, settings=None):
+        """The end of the contact branch near ``start`` (point C: a symmetric branch point or
+        a fold), located directly (:func:`physics.folds.locate_end`)."""
+        from .folds import locate_end
+
+        return locate_end(self, start, settings)
+
     def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0), settings=None,
-               margin_nm: float = 1.0, chain_step_nm: float = 5.0):
+               margin_nm: float = 1.0, chain_step_nm: float = 5.0, method: str = "direct"):
         """The onset and end near guesses (:func:`physics.locate_boundaries`)."""
         from .continuation import locate_case
 
-        return locate_case(self, onset_guess, end_guess, tp_nm, settings, margin_nm, chain_step_nm)
+        return locate_case(self, onset_guess, end_guess, tp_nm, settings, margin_nm, chain_step_nm, method)
 
 
 @lru_cache(maxsize=4)  # bounded: holds its sliders (and their models) until pushed out

@@ -315,9 +315,10 @@ def trace_case(case: Case, tp_nm=(0.0, 45.0), settings: ContinuationSettings | N
 @dataclass
 class LocalBoundaries:
     """Result of :func:`locate_boundaries`: the verified ``onset`` and ``end`` (solver
-    precision: ``ContinuationSettings.boundary_tol`` in TP), the local branch pieces that
-    were traced, the cost (equilibria solved along them, wall seconds) and messages saying
-    how each boundary was reached (or why it was not)."""
+    precision: ``ContinuationSettings.boundary_tol`` in TP, or Newton's on the augmented
+    systems), the local branch pieces that were traced or chained, the cost (equilibria
+    solved, each Newton iteration on an augmented system counted as one; wall seconds) and
+    messages saying how each boundary was reached (or why it was not)."""
 
     onset: Boundary | None = None
     end: Boundary | None = None
@@ -325,12 +326,17 @@ class LocalBoundaries:
     equilibria: int = 0
     seconds: float = 0.0
     messages: list = field(default_factory=list)
+    augmented_iterations: int = 0  # Newton iterations on the fold / branch-point systems
+
+
+LOCATE_METHODS = ("direct", "continuation")
+CONTACT_CHAIN_STEP_NM = 2.5
 
 
 def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
                       interface=None, profile="B", conditions=None, grid=None,
                       settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
-                      chain_step_nm: float = 5.0) -> LocalBoundaries:
+                      chain_step_nm: float = 5.0, method: str = "direct") -> LocalBoundaries:
     """Find the onset (first loss of stability of the flying branch) and the end (where the
     contact branch loses stability going down in TP) of one design, tracing only near
     guesses of them.
@@ -345,17 +351,30 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
     past the boundary: the guess was off) is dropped and the continuation starts from the
     last good state, so the answer is the solver's whatever the guess; only the cost
     depends on it.
+
+    ``method="direct"`` (the default) replaces each follow-and-bisect by Newton on the
+    augmented system from the chained state (:func:`physics.folds.locate_fold` for the
+    onset, :func:`physics.folds.locate_end` for the end): the singular point itself, to
+    Newton's precision, in ~10 factorizations.  It is accepted when it converged on the
+    right side of its start (above it for the onset, below for the end, inside the range)
+    and on the right branch (flying: d* > 0; contact: d* below the onset's by 0.5 nm);
+    otherwise the continuation takes over from the same state, with a message.  It finds
+    the singular point nearest the start, which is the first loss of stability when no
+    other fold lies between them (true of every design traced so far).
+    ``"continuation"``: today's follow-and-bisect only.
     """
     return locate_case(keyword_case(slider, conditions, grid, profile, interface), onset_guess, end_guess, tp_nm,
-                       settings, margin_nm, chain_step_nm)
+                       settings, margin_nm, chain_step_nm, method)
 
 
 def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
                 settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
-                chain_step_nm: float = 5.0) -> LocalBoundaries:
+                chain_step_nm: float = 5.0, method: str = "direct") -> LocalBoundaries:
     """:func:`locate_boundaries` on a :class:`physics.Case`."""
     import time
 
+    if method not in LOCATE_METHODS:
+        raise ValueError(f"method must be one of {LOCATE_METHODS}, got {method!r}")
     settings = settings or ContinuationSettings()
     t_start, t_stop = (float(v) for v in tp_nm)
     out = LocalBoundaries()
@@ -365,9 +384,9 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         out.seconds = time.perf_counter() - t0
         return out
 
-    def chain(eq, target, on_branch):
+    def chain(eq, target, on_branch, visited, step_nm=chain_step_nm):
         """Warm-started solves from eq toward TP = target; the last state on the branch."""
-        n = max(1, math.ceil(abs(target - eq.protrusion_nm) / chain_step_nm))
+        n = max(1, math.ceil(abs(target - eq.protrusion_nm) / step_nm))
         for tp in np.linspace(eq.protrusion_nm, target, n + 1)[1:]:
             nxt = solve_case(case, float(tp), eq)
             out.equilibria += 1
@@ -375,7 +394,27 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
                 out.messages.append(f"chained start stopped before TP = {tp:.3f} nm")
                 break
             eq = nxt
+            visited.append(eq)
         return eq
+
+    def direct(name, eq, visited, lo, hi, on_branch):
+        """The singular point from eq by the augmented system, or None (continuation next)."""
+        from .folds import locate_end, locate_fold
+
+        r = (locate_fold if name == "flying" else locate_end)(case, eq)
+        out.equilibria += r.iterations
+        out.augmented_iterations += r.iterations
+        tol = settings.boundary_tol
+        ok = r.converged and lo - tol <= r.tp_nm <= hi + tol and on_branch(r.equilibrium)
+        if not ok:
+            why = r.message if not r.converged else f"TP = {r.tp_nm:.3f} nm, d* = {r.equilibrium.min_spacing_nm:.3f} nm"
+            out.messages.append(f"{name}: the augmented system from TP = {eq.protrusion_nm:.3f} nm was not "
+                                f"accepted ({why}); continuation instead")
+            return None
+        kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
+        out.pieces[name] = Branch(visited + [r.equilibrium], [], True, f"chained solves, then the {r.kind} "
+                                  f"solved for directly in {r.iterations} iterations")
+        return Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, len(visited), True, False, r.equilibrium)
 
     def follow(name, eq, stop):
         if abs(stop - eq.protrusion_nm) < 1e-9:  # the start is already at the range's end: nothing to follow
@@ -392,12 +431,19 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         out.messages.append(f"no stable flying equilibrium at TP = {t_start} nm: {base.message}")
         return finish()
     d_floor = 0.0  # a flying state is not in solid contact (the contact branch has d* < 0)
-    start = chain(base, max(t_start, min(onset_guess - margin_nm, t_stop)), lambda e: e.min_spacing_nm > d_floor)
-    out.onset, fly = follow("flying", start, t_stop)
-    if out.onset is None:
-        out.messages.append(f"no onset above TP = {start.protrusion_nm:.3f} nm: {fly.message}")
-        return finish()
-    out.messages.append(f"onset: flying branch followed from TP = {start.protrusion_nm:.3f} nm")
+    flying = lambda e: e.min_spacing_nm > d_floor  # noqa: E731
+    visited = [base]
+    start = chain(base, max(t_start, min(onset_guess - margin_nm, t_stop)), flying, visited)
+    if method == "direct":
+        out.onset = direct("flying", start, visited, start.protrusion_nm, t_stop, flying)
+    if out.onset is not None:
+        out.messages.append(f"onset: fold solved for directly from TP = {start.protrusion_nm:.3f} nm")
+    else:
+        out.onset, fly = follow("flying", start, t_stop)
+        if out.onset is None:
+            out.messages.append(f"no onset above TP = {start.protrusion_nm:.3f} nm: {fly.message}")
+            return finish()
+        out.messages.append(f"onset: flying branch followed from TP = {start.protrusion_nm:.3f} nm")
     if end_guess is None or case.interface is None:
         return finish()
 
@@ -409,7 +455,16 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         out.messages.append("no stable contact state found past the onset")
         return finish()
     in_contact = lambda e: e.min_spacing_nm < out.onset.min_spacing_nm - 0.5  # noqa: E731
-    start = chain(jump, min(tp_jump, max(end_guess + margin_nm, t_start)), in_contact)
+    visited = [jump]
+    # down the contact branch in shorter steps for the direct method: a step of 4-5 nm can
+    # land on an unstable state and leave the augmented Newton a start far above the end
+    step = min(chain_step_nm, CONTACT_CHAIN_STEP_NM) if method == "direct" else chain_step_nm
+    start = chain(jump, min(tp_jump, max(end_guess + margin_nm, t_start)), in_contact, visited, step)
+    if method == "direct":
+        out.end = direct("contact_down", start, visited, t_start, start.protrusion_nm, in_contact)
+    if out.end is not None:
+        out.messages.append(f"end: solved for directly from TP = {start.protrusion_nm:.3f} nm")
+        return finish()
     out.end, down = follow("contact_down", start, t_start)
     if out.end is None:
         out.messages.append(f"no end below TP = {start.protrusion_nm:.3f} nm: {down.message}")

@@ -54,16 +54,20 @@ from .equilibrium import (
 @dataclass(frozen=True)
 class FoldSettings:
     """Newton on the augmented system: stop when the scaled step (1 = 10 nm) is below
-    ``tol`` after at most ``max_iter`` iterations; ``radius`` caps each step (scaled, max
-    norm); ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
+    ``tol`` after at most ``max_iter`` iterations; ``radius`` caps the first step (scaled,
+    max norm); at a symmetric branch point the cap doubles after each iteration whose full
+    Newton step came out less than half the one before (converging), up to ``max_radius``,
+    and halves after one that came out longer (not at a fold: a step past it leaves the
+    branch); ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
 
     tol: float = 1e-10
     max_iter: int = 30
     radius: float = 0.05
     fd_step: float = 1e-6
+    max_radius: float = 0.4
 
     def __post_init__(self):
-        for name in ("tol", "radius", "fd_step"):
+        for name in ("tol", "radius", "fd_step", "max_radius"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -73,8 +77,9 @@ class FoldSettings:
 
 @dataclass
 class FoldResult:
-    """The fold found by :func:`locate_fold`: its ``tp_nm`` and ``equilibrium`` (the state
-    at the fold: its stiffness is singular), the cost (``iterations``, ``factorizations``:
+    """The singular point found by :func:`locate_fold` / :func:`locate_end` (``kind``: a
+    fold or a symmetric branch point): its ``tp_nm`` and ``equilibrium`` (the state there:
+    its stiffness is singular), the cost (``iterations``, ``factorizations``:
     one each per Newton step) and ``history`` (TP nm, sigma, scaled step) per iteration.
     ``converged`` False: ``message`` says why (``tp_nm`` NaN, the last iterate in
     ``equilibrium``)."""
@@ -86,24 +91,81 @@ class FoldResult:
     factorizations: int
     message: str
     history: list = field(default_factory=list)
+    kind: str = "fold"  # or "branch point (symmetric)" (see locate_end)
 
 
 def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
     """The fold of the equilibrium branch through ``start`` (a state near it, on the branch
     or off it: an equilibrium 1-2 nm below the onset in TP, a neighbour's fold), with TP
     free, on ``case`` (a :class:`physics.Case`).  See the module docstring."""
+    return _augmented_newton(case, start, settings or FoldSettings(), symmetric=False)
+
+
+def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
+    """The end of the contact branch (point C: where it loses stability as TP falls) near
+    ``start`` (a state on the contact branch above it, a neighbour's end), TP free.
+
+    On a mirror-symmetric slider (:func:`mirror_symmetric`: geometry, grid, protrusion and
+    disk velocity symmetric about y = B/2) starting from a symmetric state (roll below
+    1e-3 urad), the contact branch keeps zero roll and loses stability where the roll
+    mode's stiffness crosses zero: a symmetry-breaking branch point, not a fold, where the
+    fold system is singular.  It is solved in the symmetric subspace instead: roll held at
+    0, unknowns (p, h_te, pitch, TP), equations R = 0, the lift and pitch balances and
+    sigma of S_qq bordered with the roll direction (b = c = e_roll), regular at the branch
+    point.  Otherwise (an asymmetric slider: the crossing is a fold) the fold system.
+    ``FoldResult.kind`` says which was solved."""
     settings = settings or FoldSettings()
+    state = _start_state(case, start)
+    sym = abs(state.v[2]) < 1e-3 * 1e-6 and mirror_symmetric(case.model)
+    return _augmented_newton(case, start, settings, symmetric=sym)
+
+
+def mirror_symmetric(model, rtol: float = 1e-9) -> bool:
+    """Whether the discretized slider is symmetric about y = B/2: grid lines, spacing and
+    protrusion coefficients at the nodes and the disk velocity (no skew, no rotating disk)."""
+    y, B = model.y, model.B
+    if not np.allclose(y, B - y[::-1], rtol=0, atol=rtol * B):
+        return False
+    shape = model.shape
+    h0 = model.node_h0.reshape(shape)
+    prot = model.node_c[:, 3].reshape(shape)
+    XN, YN = np.meshgrid(model.x, model.y, indexing="ij")
+    u, w = model.conditions.velocity_field(XN, YN, model.L, B)
+    scale = max(float(np.abs(u).max()), 1e-300)
+    return (np.allclose(h0, h0[:, ::-1], rtol=rtol, atol=rtol * float(np.abs(h0).max()))
+            and np.allclose(prot, prot[:, ::-1], rtol=rtol, atol=rtol * max(float(np.abs(prot).max()), 1e-300))
+            and np.allclose(u, u[:, ::-1], rtol=0, atol=rtol * scale) and bool(np.all(np.abs(w) <= rtol * scale)))
+
+
+def _start_state(case, start) -> SolverState:
     state = start.state if isinstance(start, Equilibrium) else start
     if not isinstance(state, SolverState):
         raise TypeError(f"start must be an Equilibrium or a SolverState, got {type(start).__name__}")
+    if state.shape != case.model.shape:
+        raise ValueError(f"start is on a {state.shape} grid, the case's model on {case.model.shape}")
+    return state
+
+
+def _augmented_newton(case, start, settings: FoldSettings, symmetric: bool) -> FoldResult:
+    """Newton on the minimally augmented system: the fold (all of q free, bordering from the
+    branch tangent) or, ``symmetric``, the branch point in the symmetric subspace (roll 0,
+    bordering with the roll direction)."""
+    state = _start_state(case, start)
     model, cond, forces = case.model, case.conditions, case.interface_forces
-    if state.shape != model.shape:
-        raise ValueError(f"start is on a {state.shape} grid, the case's model on {model.shape}")
+    kind = "branch point (symmetric)" if symmetric else "fold"
+    free = np.array([0, 1, 3]) if symmetric else np.arange(N_VARS)  # unknowns among v
+    rows = np.array([0, 1]) if symmetric else np.arange(3)  # balances solved
     scale = _var_scale(model)
     eps = settings.fd_step
     p, v = state.p.copy(), state.v.copy()
+    if symmetric:
+        v[2] = 0.0
     history = []
     message = f"no convergence in {settings.max_iter} iterations"
+    # the cap grows only at a branch point: the branch goes on through it, while a step
+    # past a fold leaves the branch (no equilibrium there) and Newton does not come back
+    radius, prev_step = settings.radius, None
+    max_radius = settings.max_radius if symmetric else settings.radius
     it = 0
     for it in range(1, settings.max_iter + 1):
         ev = model.evaluate(p, v)
@@ -120,25 +182,28 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
         Rv = ev.R_v * scale
         Sqq = S[:, :3]
         try:
-            # the fold's mode: the branch tangent (it becomes the null vector at the fold),
-            # and one inverse iteration for the left vector
-            c = np.linalg.solve(Sqq, S[:, 3])
-            c /= np.linalg.norm(c)
-            b = np.linalg.solve(Sqq.T, c)
-            b /= np.linalg.norm(b)
+            if symmetric:  # the roll mode
+                b = c = np.array([0.0, 0.0, 1.0])
+            else:
+                # the fold's mode: the branch tangent (it becomes the null vector at the
+                # fold), and one inverse iteration for the left vector
+                c = np.linalg.solve(Sqq, S[:, 3])
+                c /= np.linalg.norm(c)
+                b = np.linalg.solve(Sqq.T, c)
+                b /= np.linalg.norm(b)
             M = np.block([[Sqq, b[:, None]], [c[None, :], np.zeros((1, 1))]])
             unit = np.array([0.0, 0.0, 0.0, 1.0])
             sol = np.linalg.solve(M, unit)
             phi, sigma = sol[:3], sol[3]
             psi = np.linalg.solve(M.T, unit)[:3]
         except np.linalg.LinAlgError:
-            message = "singular bordered system (the start is not near a regular fold)"
+            message = f"singular bordered system (the start is not near a regular {kind})"
             break
         # d sigma / d z_k = -psi^T (d S_qq / d z_k) phi along (pressure sensitivity, e_k)
         u0 = lu.solve(Rv[:, :3] @ phi)
         s_phi = (bal.G_v[:, :3] * scale[:3]) @ phi - bal.G_P @ u0
         grad = np.zeros(N_VARS)
-        for k in range(N_VARS):
+        for k in free:
             vk = v.copy()
             vk[k] += eps * scale[k]
             pk = p + eps * Zv[:, k]
@@ -147,26 +212,36 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
             u = lu.solve((evk.R_v[:, :3] * scale[:3]) @ phi)
             u -= lu.solve((evk.R_P - ev.R_P) @ u)  # (R_P + dR_P)^-1 to first order
             grad[k] = -psi @ ((balk.G_v[:, :3] * scale[:3]) @ phi - balk.G_P @ u - s_phi) / eps
+        dz = np.zeros(N_VARS)
         try:
-            dz = np.linalg.solve(np.vstack([S, grad]), np.append(-bal.G - bal.G_P @ dp0, -sigma))
+            A = np.vstack([S[np.ix_(rows, free)], grad[free]])
+            rhs = np.append((-bal.G - bal.G_P @ dp0)[rows], -sigma)
+            dz[free] = np.linalg.solve(A, rhs)
         except np.linalg.LinAlgError:
-            message = "singular augmented system (a degenerate fold, e.g. a cusp)"
+            message = f"singular augmented system (a degenerate {kind}, e.g. a cusp)"
             break
         if not np.all(np.isfinite(dz)):
             message = "non-finite Newton step"
             break
         step = float(np.abs(dz).max())
-        if step > settings.radius:  # trust region: far from the fold the linearized sigma overshoots
-            dz *= settings.radius / step
+        if prev_step is not None:  # the trust region follows how Newton is doing
+            if step < 0.5 * prev_step:
+                radius = min(2 * radius, max_radius)
+            elif step > prev_step:
+                radius = max(radius / 2, settings.radius / 8)
+        prev_step = step
+        if step > radius:  # trust region: far from the point the linearized sigma overshoots
+            dz *= radius / step
         dp = dp0 + Zv @ dz
         dv = dz * scale
         alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
         p, v = p + alpha * dp, v + alpha * dv
         history.append((float(v[3] / NM), float(sigma), step))
         if alpha == 1.0 and step < settings.tol:  # (the stiffness from the last factorization, < tol away)
-            nr = NewtonResult(p, v, True, it, it, "converged: fold", lu, ev, bal, nr.sens)
+            done = f"converged: {kind}"
+            nr = NewtonResult(p, v, True, it, it, done, lu, ev, bal, nr.sens)
             eq = build_equilibrium(model, cond, nr, float(v[3] / NM), forces)
-            return FoldResult(True, float(v[3] / NM), eq, it, it, "converged: fold", history)
+            return FoldResult(True, float(v[3] / NM), eq, it, it, done, history, kind)
     nr = NewtonResult(p, v, False, it, it, message)
     return FoldResult(False, math.nan, build_equilibrium(model, cond, nr, float(v[3] / NM), forces), it, it,
-                      message, history)
+                      message, history, kind)

@@ -3,11 +3,13 @@ of instability, tracing only near them.
 
 :func:`verify` takes a trained :class:`~surrogate.predict.Surrogate` and designs, asks the
 surrogate for each design's onset and end (with their ensemble spread), and runs the
-solver's continuation only near them (:func:`physics.continuation.locate_boundaries`: a few
-warm-started solves carry the state to ``margin`` below the predicted onset / above the
-predicted end, then pseudo-arclength continuation finds the stability change to
-``ContinuationSettings.boundary_tol`` = 0.01 nm in TP).  The answer is the solver's whatever
-the prediction; a good prediction only makes it cheap.  Designs run in parallel (process
+solver only near them (:func:`physics.continuation.locate_boundaries`: a few warm-started
+solves carry the state to ``margin`` below the predicted onset / above the predicted end,
+then the fold and the end are solved for directly with the augmented systems of
+:mod:`physics.folds`, to Newton's precision; where that is not accepted, pseudo-arclength
+continuation finds the stability change to ``ContinuationSettings.boundary_tol`` = 0.01 nm
+in TP).  The answer is the solver's whatever the prediction; a good prediction only makes
+it cheap.  Designs run in parallel (process
 pool or any ``concurrent.futures.Executor``); with ``out_dir`` every finished design is
 stored atomically and a rerun (after an interruption, or with another surrogate) reuses it.
 

@@ -1,18 +1,22 @@
-"""The onset located directly (physics.folds.locate_fold, issue 16's first part).
+"""The onset and the end located directly (physics.folds.locate_fold / locate_end, issue 16).
 
-References: the fold located by the continuation's own search (pseudo-arclength through
-the fold, the change of sign of det K bisected to ContinuationSettings.boundary_tol =
-0.01 nm), the singularity of the stiffness there (one eigenvalue ~0, the others those of
-the flying state), and Newton's quadratic convergence (few iterations from a step of 1e-3
-to 1e-10)."""
+References: the boundary located by the continuation's own search (pseudo-arclength
+through the fold, or down the contact branch to the roll-mode crossing, the change of
+sign of det K bisected to ContinuationSettings.boundary_tol = 0.01 nm), the singularity of
+the stiffness there (one eigenvalue ~0, the others finite), the symmetry of the state at
+the symmetric branch point (roll exactly 0), and Newton's fast convergence (few
+iterations from a step of 1e-3 to 1e-10)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 import physics
-from physics.folds import FoldSettings, locate_fold
+from physics.continuation import jump_case
+from physics.folds import FoldSettings, locate_end, locate_fold, mirror_symmetric
 
 GRID = physics.GridSettings(nx=41, ny=31)
 
@@ -63,3 +67,50 @@ def test_fold_settings_and_start_are_checked(onset):
     other = physics.Case(physics.load_slider(), grid=physics.GridSettings(nx=21, ny=17))
     with pytest.raises(ValueError, match="grid"):
         locate_fold(case, other.solve(5.0))
+
+
+@pytest.fixture(scope="module")
+def end(onset):
+    """The contact branch below the jump, swept down through its end from TP = 9 nm (the
+    end lies near 6.7 nm on this grid)."""
+    case, bd = onset
+    state = jump_case(case, bd.point, bd.tp_nm + 0.02)
+    for tp in np.arange(19.0, 8.9, -2.0):  # warm-started down the contact branch
+        state = case.solve(tp, start=state)
+        assert state.converged and state.stable and state.min_spacing_nm < 0
+    br = case.sweep((9.0, 0.0), start=state, max_boundaries=1)
+    assert br.first_loss is not None and br.first_loss.kind == "eigenvalue crossing"
+    return case, br
+
+
+def test_the_end_solved_for_is_the_continuations_end(end):
+    """femto-public is mirror-symmetric: the end is a roll-mode branch point, solved in the
+    symmetric subspace, from a contact state ~1.5 nm above it."""
+    case, br = end
+    bd = br.first_loss
+    start = min(br.points, key=lambda e: abs(e.protrusion_nm - (bd.tp_nm + 1.5)))
+    assert mirror_symmetric(case.model)
+    r = case.end(start)
+    assert r.converged, r.message
+    assert r.kind == "branch point (symmetric)"
+    assert abs(r.tp_nm - bd.tp_nm) < physics.ContinuationSettings().boundary_tol
+    assert abs(r.equilibrium.min_spacing_nm - bd.min_spacing_nm) < 0.01
+    assert r.equilibrium.roll_urad == 0.0
+    eig = np.sort(np.abs(r.equilibrium.eigenvalues.real))
+    assert eig[0] < 1e-6 * eig[1]  # singular stiffness
+    assert r.factorizations <= 12
+    steps = [h[2] for h in r.history]
+    first_small = next(i for i, s in enumerate(steps) if s < 1e-3)
+    assert len(steps) - first_small <= 5
+
+
+def test_symmetry_is_detected_and_decides_the_kind(end):
+    """A skewed disk breaks the mirror symmetry (its velocity has a y component); a start
+    with roll takes the fold system even on a symmetric slider."""
+    case, br = end
+    skewed = case.replace(conditions=dataclasses.replace(case.conditions, skew_deg=5.0))
+    assert not mirror_symmetric(skewed.model)
+    state = br.points[0].state
+    rolled = dataclasses.replace(state, v=state.v + np.array([0.0, 0.0, 1e-6, 0.0]))
+    r = locate_end(case, rolled, FoldSettings(max_iter=1))
+    assert r.kind == "fold"
