@@ -73,18 +73,23 @@ def _on_branch(which: str, eq) -> bool:
 
 def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0),
                       settings: FoldSettings | None = None, max_halvings: int = 3,
-                      progress=None, parameter: str = "") -> BoundaryCurve:
+                      progress=None, parameter: str = "", locate=None) -> BoundaryCurve:
     """Follow the onset (``which="onset"``) or the end (``"end"``) over ``mu_values``
     (increasing or decreasing, the first one ``start``'s).  ``case_at(mu)`` is the
     :class:`physics.Case` at mu; ``start`` the singular point's equilibrium there (e.g. a
-    :class:`physics.folds.FoldResult`'s, or a located boundary's point).  ``progress``:
-    called with (mu, tp_nm) after each point; ``parameter``: mu's name, for the record."""
+    :class:`physics.folds.FoldResult`'s, or a located boundary's point).  Between two
+    values the step is halved after a failure down to 1 / 2**``max_halvings`` of their
+    spacing.  ``progress``: called with (mu, tp_nm) after each point; ``parameter``: mu's
+    name, for the record; ``locate``: the singular-point solver (case, start, settings) ->
+    :class:`~physics.folds.FoldResult` (default :func:`~physics.folds.locate_fold` for the
+    onset, :func:`~physics.folds.locate_end` for the end)."""
     if which not in BOUNDARIES:
         raise ValueError(f"which must be one of {BOUNDARIES}, got {which!r}")
     mu_values = [float(m) for m in mu_values]
     if len(mu_values) < 2:
         raise ValueError(f"mu_values needs at least 2 values, got {len(mu_values)}")
-    locate = locate_fold if which == "onset" else locate_end
+    if locate is None:
+        locate = locate_fold if which == "onset" else locate_end
     t0 = time.perf_counter()
     curve = BoundaryCurve(which, parameter)
     r0 = locate(case_at(mu_values[0]), start, settings)  # the start refined (a located point: 1-2 iterations)
@@ -105,8 +110,8 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
     record(*points[0])
     lo, hi = tp_range
     k = 1
-    halvings = 0
     target = mu_values[1]
+    min_step = abs(mu_values[1] - mu_values[0]) / 2**max_halvings
     while True:
         mu_prev, r_prev = points[-1]
         # secant predictor from the last two points: the whole state (pressures, attitude,
@@ -128,20 +133,19 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
                 break
             points.append((target, r))
             record(target, r)
-            halvings = 0
             if target == mu_values[k]:
                 k += 1
                 if k == len(mu_values):
                     break
+                min_step = abs(mu_values[k] - mu_values[k - 1]) / 2**max_halvings
             target = mu_values[k]
             continue
-        if halvings >= max_halvings:
+        if abs(target - mu_prev) < 1.5 * min_step:  # the step has been halved max_halvings times
             curve.status = "ended"
             curve.message = (f"the {which} could not be continued past mu = {mu_prev:g} toward {target:g} "
                              f"({r.message if not r.converged else 'off its branch'}): it ends there (a cusp, "
                              "where the instability disappears) or turns back in mu")
             break
-        halvings += 1
         target = 0.5 * (mu_prev + target)
     curve.seconds = time.perf_counter() - t0
     return curve

@@ -1,4 +1,5 @@
-"""Folds of the equilibrium branch located directly (issue 16, first part: the onset).
+"""Stability boundaries located directly: the onset (a fold) and the end (a fold, or a
+symmetric branch point: :func:`locate_end`) (issue 16).
 
 The onset of instability of a TFC slider is the fold of its flying branch in the
 protrusion TP: there the attitude Jacobian of the force balance with the pressure
@@ -23,9 +24,11 @@ direction that becomes the null vector at the fold) and b one inverse iteration 
 recomputed at every iteration.  The smallest singular vector of S_qq, or updating b, c to
 psi, phi (an inverse iteration that drifts to the softest mode), can pick the roll mode
 of a symmetric slider instead and lead Newton to another singular point.  Far from the
-fold (a start 1-2 nm below it in TP) the linearized sigma overshoots; a trust region on
-the step (``FoldSettings.radius`` in the solver's scaled units, 1 = 10 nm) makes those
-starts converge too.  Converged means a full Newton step below ``FoldSettings.tol``: the
+fold (a start 1-2 nm below it in TP) the linearized sigma overshoots, and a step past the
+fold leaves the branch; a trust region on the step with rejection
+(:class:`FoldSettings`, in the solver's scaled units, 1 = 10 nm) makes those starts
+converge too, on femto-public and on the same slider with a 5 degree skew (asymmetric),
+from 0.1 to 2 nm below.  Converged means a full Newton step below ``FoldSettings.tol``: the
 force balance holds and S_qq is singular to Newton's precision.
 """
 
@@ -54,20 +57,28 @@ from .equilibrium import (
 @dataclass(frozen=True)
 class FoldSettings:
     """Newton on the augmented system: stop when the scaled step (1 = 10 nm) is below
-    ``tol`` after at most ``max_iter`` iterations; ``radius`` caps the first step (scaled,
-    max norm); at a symmetric branch point the cap doubles after each iteration whose full
-    Newton step came out less than half the one before (converging), up to ``max_radius``,
-    and halves after one that came out longer (not at a fold: a step past it leaves the
-    branch); ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
+    ``tol`` after at most ``max_iter`` iterations.  The step is capped (scaled, max norm):
+    at a fold from ``radius`` (0.02 = 0.2 nm), doubling after each iteration whose full
+    Newton step came out less than half the one before (converging), up to ``max_radius``;
+    when the full step grows (diverging) the iterate is dropped: back to the previous one,
+    along its own step with the cap / 2.5 (down to ``radius`` / 16).  At a symmetric branch
+    point from ``branch_radius``, doubling the same way up to ``branch_max_radius`` and back
+    to ``branch_radius`` when the full step grows, without going back: far from it the full
+    step stays large and grows slowly for many iterations, which a rejection or a shrinking
+    cap would take for divergence.  Tuned on
+    femto-public (folds and branch point) and on it with a 5 degree skew (folds).
+    ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
 
     tol: float = 1e-10
     max_iter: int = 30
-    radius: float = 0.05
+    radius: float = 0.02
     fd_step: float = 1e-6
-    max_radius: float = 0.4
+    max_radius: float = 0.2
+    branch_radius: float = 0.05
+    branch_max_radius: float = 0.4
 
     def __post_init__(self):
-        for name in ("tol", "radius", "fd_step", "max_radius"):
+        for name in ("tol", "radius", "fd_step", "max_radius", "branch_radius", "branch_max_radius"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -162,10 +173,12 @@ def _augmented_newton(case, start, settings: FoldSettings, symmetric: bool) -> F
         v[2] = 0.0
     history = []
     message = f"no convergence in {settings.max_iter} iterations"
-    # the cap grows only at a branch point: the branch goes on through it, while a step
-    # past a fold leaves the branch (no equilibrium there) and Newton does not come back
-    radius, prev_step = settings.radius, None
-    max_radius = settings.max_radius if symmetric else settings.radius
+    # the trust region (FoldSettings): at a fold a step past it leaves the branch (no
+    # equilibrium there) and Newton may not come back, so the cap starts small and a
+    # diverging step is taken back
+    radius = prev_radius = settings.branch_radius if symmetric else settings.radius
+    max_radius = settings.branch_max_radius if symmetric else settings.max_radius
+    prev = None  # the previous iterate and its full step: (p, v, dp0, Zv, dz, step)
     it = 0
     for it in range(1, settings.max_iter + 1):
         ev = model.evaluate(p, v)
@@ -224,17 +237,24 @@ def _augmented_newton(case, start, settings: FoldSettings, symmetric: bool) -> F
             message = "non-finite Newton step"
             break
         step = float(np.abs(dz).max())
-        if prev_step is not None:  # the trust region follows how Newton is doing
-            if step < 0.5 * prev_step:
-                radius = min(2 * radius, max_radius)
-            elif step > prev_step:
-                radius = max(radius / 2, settings.radius / 8)
-        prev_step = step
+        if prev is not None and step > prev[-1]:  # diverging: the full Newton step grew
+            if symmetric:
+                radius = settings.branch_radius  # back to the first cap, no lower
+            elif prev_radius > settings.radius / 16:
+                # back to the previous iterate, along its own step with a smaller cap (its
+                # evaluation is reused: no extra cost)
+                p, v, dp0, Zv, dz, step = prev
+                radius = prev_radius = prev_radius / 2.5
+        elif prev is not None and step < 0.5 * prev[-1]:
+            radius = min(2 * radius, max_radius)  # converging
+        full = (p, v, dp0, Zv, dz.copy(), step)
+        prev_radius = radius
         if step > radius:  # trust region: far from the point the linearized sigma overshoots
-            dz *= radius / step
+            dz = dz * (radius / step)
         dp = dp0 + Zv @ dz
         dv = dz * scale
         alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
+        prev = full
         p, v = p + alpha * dp, v + alpha * dv
         history.append((float(v[3] / NM), float(sigma), step))
         if alpha == 1.0 and step < settings.tol:  # (the stiffness from the last factorization, < tol away)

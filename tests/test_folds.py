@@ -114,3 +114,19 @@ def test_symmetry_is_detected_and_decides_the_kind(end):
     rolled = dataclasses.replace(state, v=state.v + np.array([0.0, 0.0, 1e-6, 0.0]))
     r = locate_end(case, rolled, FoldSettings(max_iter=1))
     assert r.kind == "fold"
+
+
+def test_an_asymmetric_sliders_fold_from_near_and_far():
+    """A 5 degree skew breaks the symmetry (roll -12 urad on the flying branch); from 0.1 nm
+    below the fold a first step of 0.5 nm would leave the branch past it, and from 1.5 nm
+    below Newton overshoots: the trust region with rejection converges from both."""
+    s = physics.load_slider()
+    case = physics.Case(s, dataclasses.replace(s.conditions, skew_deg=5.0), grid=GRID,
+                        interface=physics.InterfaceParams())
+    bd = case.sweep((15.0, 40.0), start=case.solve(15.0), max_boundaries=1).first_loss
+    assert bd is not None and bd.kind == "fold"
+    for below in (0.1, 1.5):
+        r = case.fold(case.solve(bd.tp_nm - below))
+        assert r.converged, (below, r.message)
+        assert abs(r.tp_nm - bd.tp_nm) < physics.ContinuationSettings().boundary_tol
+        assert r.factorizations <= 16
