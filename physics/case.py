@@ -97,12 +97,12 @@ class Case:
 
         return sweep_case(self, tp_nm, start, settings, solver, progress, max_boundaries)
 
-    def trace(self, tp_nm=(0.0, 45.0), settings=None):
+    def trace(self, tp_nm=(0.0, 45.0), settings=None, boundaries_only: bool = False):
         """The flying branch through its fold and the contact branch
-        (:func:`physics.trace_branches`)."""
+        (:func:`physics.trace_branches`; ``boundaries_only``: what the onset and end need)."""
         from .continuation import trace_case
 
-        return trace_case(self, tp_nm, settings)
+        return trace_case(self, tp_nm, settings, boundaries_only)
 
     def fold(self, start, settings=None):
         """The fold of the branch through ``start``, located directly

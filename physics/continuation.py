@@ -287,22 +287,29 @@ def trace_branches(slider, tp_nm=(0.0, 45.0), interface=None, profile="B", condi
     return trace_case(keyword_case(slider, conditions, grid, profile, interface), tp_nm, settings)
 
 
-def trace_case(case: Case, tp_nm=(0.0, 45.0), settings: ContinuationSettings | None = None) -> BranchSet:
-    """:func:`trace_branches` on a :class:`physics.Case`."""
+JUMP_PAST_FOLD_NM = 0.02  # the jump to contact starts this far past the located onset
+
+
+def trace_case(case: Case, tp_nm=(0.0, 45.0), settings: ContinuationSettings | None = None,
+               boundaries_only: bool = False) -> BranchSet:
+    """:func:`trace_branches` on a :class:`physics.Case`; ``boundaries_only``: only what the
+    onset and the end need (the flying branch up to its first loss of stability, no
+    contact branch above the jump)."""
     t0, t1 = tp_nm
-    flying = sweep_case(case, (t0, t1), settings=settings)
+    flying = sweep_case(case, (t0, t1), settings=settings, max_boundaries=1 if boundaries_only else None)
     out = BranchSet(flying)
     if flying.first_loss is None or case.interface is None:
         return out
     out.onset = flying.first_loss
-    tp_jump = out.onset.tp_nm + 0.02
+    tp_jump = out.onset.tp_nm + JUMP_PAST_FOLD_NM
     jump = jump_case(case, out.onset.point, tp_jump)
     if jump is None:
         out.jump = None
         return out
     out.jump = {"tp_nm": tp_jump, "from_min_spacing_nm": out.onset.min_spacing_nm,
                 "to_min_spacing_nm": jump.min_spacing_nm}
-    out.contact_up = sweep_case(case, (tp_jump, t1), start=jump, settings=settings)
+    if not boundaries_only:
+        out.contact_up = sweep_case(case, (tp_jump, t1), start=jump, settings=settings)
     out.contact_down = sweep_case(case, (tp_jump, t0), start=jump, settings=settings, max_boundaries=1)
     out.end = out.contact_down.first_loss
     return out
@@ -448,7 +455,7 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         return finish()
 
     # -- end: jump to contact, carried down to above the guess, then down the branch -----
-    tp_jump = out.onset.tp_nm + 0.02
+    tp_jump = out.onset.tp_nm + JUMP_PAST_FOLD_NM
     jump = jump_case(case, out.onset.point, tp_jump)
     out.equilibria += 1
     if jump is None:

@@ -17,11 +17,12 @@ pseudo-arclength continuation of the augmented system in (mu, TP); none of the f
 diagrams has one.
 
 :func:`stability_diagram` locates both boundaries of the first design by the
-continuation's own search (:func:`first_boundaries`), continues both curves across the range and splits the (mu, TP)
-plane into "flying only" (TP below the end), "bistable: flying and contact both stable"
-(between the end and the onset: a TP sweep up and down shows hysteresis) and "contact
-only" (above the onset).  ``python -m physics diagram --vary lube_nm=0.6:1.6`` writes the
-plot (PNG), the curves (JSON and CSV).
+continuation's own search (``Case.trace(..., boundaries_only=True)``), continues both
+curves across the range and splits the (mu, TP) plane into "flying only" (TP below the
+end), "bistable: flying and contact both stable" (between the end and the onset: a TP
+sweep up and down shows hysteresis) and "contact only" (above the onset).
+``python -m physics diagram --vary lube_nm=0.6:1.6`` writes the plot (PNG), the curves
+(JSON and CSV).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .equilibrium import SolverState
-from .files import atomic_write_text
+from .files import atomic_write_text, save_figure
 from .folds import FoldSettings, locate_end, locate_fold
 
 BOUNDARIES = ("onset", "end")
@@ -194,25 +195,6 @@ def parse_design_values(items) -> dict:
     return out
 
 
-def first_boundaries(case, tp_range) -> dict:
-    """{"onset", "end"}: Boundary or None, by the continuation's own search: the flying
-    branch swept up from TP = tp_range[0] to its first loss of stability, the jump to
-    contact there, the contact branch swept down to its first loss (the parts of
-    :func:`physics.trace_branches` the two boundaries need)."""
-    from .continuation import jump_case
-
-    t0, t1 = tp_range
-    flying = case.sweep((t0, t1), start=case.solve(t0), max_boundaries=1)
-    out = {"onset": flying.first_loss, "end": None}
-    if out["onset"] is None or case.interface is None:
-        return out
-    jump = jump_case(case, out["onset"].point, out["onset"].tp_nm + 0.02)
-    if jump is not None:
-        down = case.sweep((jump.protrusion_nm, t0), start=jump, max_boundaries=1)
-        out["end"] = down.first_loss
-    return out
-
-
 class _Cases:
     """case_at(mu) for one design of a space, one model at a time (a steepness change
     builds a new one)."""
@@ -262,7 +244,8 @@ def stability_diagram(space, parameter: str, values, design: dict | None = None,
     tp_range = tuple(float(v) for v in space.parameters["tp_nm"])
     out = {"parameter": parameter, "values": values, "design": design, "tp_range": list(tp_range),
            "grid": dict(space.grid), "slider": space.slider}
-    starts = first_boundaries(_Cases(space, parameter, design)(values[0]), tp_range)
+    first = _Cases(space, parameter, design)(values[0]).trace(tp_range, boundaries_only=True)
+    starts = {"onset": first.onset, "end": first.end}
     jobs = []
     for which in BOUNDARIES:
         if starts[which] is None:
@@ -293,11 +276,9 @@ REGIONS = (("flying only", "#9ecae1"), ("bistable: flying and contact both stabl
 
 def plot_diagram(diagram: dict, path) -> Path:
     """The (mu, TP) plane split by the two boundaries, with d* along both (PNG)."""
-    import matplotlib
+    from .plots import _mpl
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _mpl()
     par = diagram["parameter"]
     lo, hi = diagram["tp_range"]
     on, en = diagram["onset"], diagram["end"]
@@ -342,10 +323,8 @@ def plot_diagram(diagram: dict, path) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=130, bbox_inches="tight")
+    save_figure(fig, path, bbox_inches="tight")  # the notes below the axes stay in
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 

@@ -100,10 +100,11 @@ def remove_stale_temps(folder) -> list[Path]:
     return removed
 
 
-def save_figure(fig, path) -> None:
-    """``fig.savefig`` atomically (format from the suffix: PNG, PDF, ...)."""
+def save_figure(fig, path, **savefig) -> None:
+    """``fig.savefig`` atomically (format from the suffix: PNG, PDF, ...), at 130 dpi unless
+    ``savefig`` (more ``savefig`` options) says otherwise."""
     with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=130)
+        fig.savefig(tmp, **{"dpi": 130, **savefig})
 
 
 # ---------------------------------------------------------------------------------------

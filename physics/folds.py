@@ -109,7 +109,7 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
     """The fold of the equilibrium branch through ``start`` (a state near it, on the branch
     or off it: an equilibrium 1-2 nm below the onset in TP, a neighbour's fold), with TP
     free, on ``case`` (a :class:`physics.Case`).  See the module docstring."""
-    return _augmented_newton(case, start, settings or FoldSettings(), symmetric=False)
+    return _augmented_newton(case, _start_state(case, start), settings or FoldSettings(), symmetric=False)
 
 
 def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
@@ -128,7 +128,7 @@ def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | 
     settings = settings or FoldSettings()
     state = _start_state(case, start)
     sym = abs(state.v[2]) < 1e-3 * 1e-6 and mirror_symmetric(case.model)
-    return _augmented_newton(case, start, settings, symmetric=sym)
+    return _augmented_newton(case, state, settings, symmetric=sym)
 
 
 def mirror_symmetric(model, rtol: float = 1e-9) -> bool:
@@ -157,11 +157,11 @@ def _start_state(case, start) -> SolverState:
     return state
 
 
-def _augmented_newton(case, start, settings: FoldSettings, symmetric: bool) -> FoldResult:
-    """Newton on the minimally augmented system: the fold (all of q free, bordering from the
-    branch tangent) or, ``symmetric``, the branch point in the symmetric subspace (roll 0,
-    bordering with the roll direction)."""
-    state = _start_state(case, start)
+def _augmented_newton(case, state: SolverState, settings: FoldSettings, symmetric: bool) -> FoldResult:
+    """Newton on the minimally augmented system from ``state`` (checked by
+    :func:`_start_state`): the fold (all of q free, bordering from the branch tangent) or,
+    ``symmetric``, the branch point in the symmetric subspace (roll 0, bordering with the
+    roll direction)."""
     model, cond, forces = case.model, case.conditions, case.interface_forces
     kind = "branch point (symmetric)" if symmetric else "fold"
     free = np.array([0, 1, 3]) if symmetric else np.arange(N_VARS)  # unknowns among v
