@@ -67,6 +67,12 @@ def main(argv=None) -> int:
           f"{bo['onset_tp_abs_error_mean_nm']:.3f} nm (max {bo['onset_tp_abs_error_max_nm']:.3f}), end TP error "
           f"{bo['end_tp_abs_error_mean_nm']:.3f} nm; {sp['sweep_predictions_per_s']:.3g} predictions/s (TP sweeps), "
           f"{sp['unique_design_predictions_per_s']:.3g}/s (one TP per design)")
+    if "boundary_data" in metrics:
+        bd = metrics["boundary_data"]
+        print(f"held-out designs of {bd['dataset']} ({bd['designs']}): onset TP error "
+              f"{bd['onset_tp_abs_error_mean_nm']:.3f} nm (max {bd['onset_tp_abs_error_max_nm']:.3f}), onset d* "
+              f"{bd['onset_min_spacing_abs_error_mean_nm']:.4f} nm, end TP error "
+              f"{bd['end_tp_abs_error_mean_nm']:.3f} nm")
     if "verification" in metrics:
         v = metrics["verification"]
         print(f"verified with the solver: {v['designs']} designs, {v['flagged']} flagged; onset TP error before "

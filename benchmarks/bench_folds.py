@@ -15,6 +15,10 @@ Then one design's verification (what ``surrogate.verify`` runs per design:
 above the end) with ``method="continuation"`` (follow and bisect) against
 ``method="direct"`` (the default: the fold and the end solved for from the chained states):
 equilibria (an augmented Newton iteration counted as one), seconds, and both boundaries.
+Last, a design verified after its nearest neighbour in the dataset (what ``verify`` does
+for every design after the first of a batch: ``verify_design`` with the neighbour's solver
+states, :func:`physics.dataset.warm_start`) against follow-and-bisect on the same design,
+timed in alternation.
 
     python benchmarks/bench_folds.py [--designs 0 5 10] [--offset 1.0]
 """
@@ -87,6 +91,40 @@ def main(argv=None) -> None:
                 diff = f"{r.onset.tp_nm - c.onset.tp_nm:+.1e} / {r.end.tp_nm - c.end.tp_nm:+.1e} nm"
             print(f"| {i} | {method} | {r.equilibria} ({r.augmented_iterations}) | {dt:.1f} | {fmt(r.onset)} "
                   f"| {fmt(r.end)} | {diff} |", flush=True)
+    neighbour_verification(pts, bds, space, params, [v[0] for v in verified], args.offset)
+
+
+def neighbour_verification(pts, bds, space, params, ids, offset) -> None:
+    from physics.dataset import warm_start
+    from surrogate.verification import verify_design
+
+    all_ids = np.unique(pts["design_id"])
+    first = {int(i): int(np.flatnonzero(pts["design_id"] == i)[0]) for i in all_ids}
+    lo = np.array([space.parameters[k][0] for k in params])
+    hi = np.array([space.parameters[k][1] for k in params])
+    unit = {i: (np.array([pts[k][r] for k in params]) - lo) / (hi - lo) for i, r in first.items()}
+    print("\n| design | after design (distance) | follow-and-bisect: equilibria, s | from the neighbour's states: "
+          "equilibria, s | ratio of s | onset, end difference |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for i in ids:
+        j = min((k for k in unit if k != i), key=lambda k: float(np.sum((unit[k] - unit[i]) ** 2)))
+        guesses = {}
+        for d in (i, j):
+            on, en = first_loss_row(bds, d, "flying"), first_loss_row(bds, d, "contact_down")
+            guesses[d] = (float(bds["tp_nm"][on]) - offset, float(bds["tp_nm"][en]) + offset)
+        design = lambda d: {"design_id": d, **{k: float(pts[k][first[d]]) for k in params}}  # noqa: E731
+        rec_j = verify_design(space.to_dict(), design(j), *guesses[j])
+        warm = warm_start({j: (unit[j], rec_j["states"])}, unit[i])
+        t = time.perf_counter()
+        today = design_case(space, design(i)).locate(*guesses[i], tuple(space.parameters["tp_nm"]),
+                                                     method="continuation")
+        t_today = time.perf_counter() - t
+        rec = verify_design(space.to_dict(), design(i), *guesses[i], warm=warm)
+        d_on = rec["onset"]["tp_nm"] - today.onset.tp_nm
+        d_end = rec["end"]["tp_nm"] - today.end.tp_nm
+        print(f"| {i} | {j} ({np.sqrt(np.sum((unit[j] - unit[i]) ** 2)):.2f}) | {today.equilibria}, {t_today:.1f} "
+              f"| {rec['equilibria']}, {rec['seconds']:.1f} | {rec['seconds'] / t_today:.2f} "
+              f"| {d_on:+.1e} / {d_end:+.1e} nm |", flush=True)
 
 
 if __name__ == "__main__":

@@ -45,3 +45,4 @@ data:
   max_designs: null
   designs: null           # only these design ids (an active learner's selection)
   val_seed: null          # other validation designs (the ensemble gives member K val_seed K)
+  boundary_data: datasets/femto-boundaries  # onsets and ends of 512 more designs for the landmark head (null: none)

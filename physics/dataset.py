@@ -14,7 +14,12 @@ design parameters (the names used everywhere: files, records, surrogate inputs, 
 
 The non-TP parameters are sampled with ``scipy.stats.qmc`` (Sobol or Latin hypercube); each
 sample (a *design*) is traced along TP with :func:`physics.trace_branches`, so folds,
-unstable equilibria and the contact branch are all in the data.
+unstable equilibria and the contact branch are all in the data.  With ``mode: boundaries``
+a design gets only its onset, its end and the flying state at the low end of the TP range
+(:func:`locate_design`), solved for from the nearest design finished before it
+(:func:`warm_start`; designs run along a nearest-neighbour path, :func:`path_order`): three
+rows of the points table and the two rows of the boundaries table a trace would have, at
+about an eighth of a trace's solves.
 
 On disk (``OUT/``): ``space.json`` (the resolved design space), ``parts/`` (one pair of
 Parquet files per finished design), and after the last design the consolidated
@@ -90,6 +95,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .arclength import Boundary
 from .equilibrium import RECORD_COLUMNS
 from .files import (
     FolderLockedError,
@@ -105,6 +111,7 @@ SCHEMA_VERSION = "1.0"
 PARAMETERS = ("tp_nm", "lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2", "load_gf", "speed_m_s")
 BRANCH_KINDS = ("flying", "contact_up", "contact_down")
 OUTPUT_COLUMNS = RECORD_COLUMNS  # the points table's solver columns
+MODES = ("trace", "boundaries")  # what each design computes (see the module docstring)
 MAX_GRID_NODES = 10001  # per direction: a design space asking for more would not fit in memory
 
 
@@ -201,6 +208,7 @@ class DesignSpace:
     seed: int = 0
     slider: str = "femto-public"
     grid: dict = field(default_factory=lambda: {"nx": 81, "ny": 61})
+    mode: str = "trace"
 
     def __post_init__(self):
         if not (isinstance(self.name, str) and self.name.strip()):
@@ -237,6 +245,8 @@ class DesignSpace:
         if not (isinstance(self.slider, str) and self.slider.strip()):
             raise ValueError(f"slider must be a built-in slider name or a slider file, got {_short(self.slider)}")
         _check_grid(self.grid)
+        if not (isinstance(self.mode, str) and self.mode in MODES):
+            raise ValueError(f"mode must be one of {list(MODES)}, got {_short(self.mode)}")
 
     @classmethod
     def load(cls, path) -> "DesignSpace":
@@ -274,7 +284,10 @@ class DesignSpace:
             raise ValueError(f"{path}: {exc}") from None
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.mode == "trace":  # the default: datasets made before modes existed keep their space.json
+            del d["mode"]
+        return d
 
     @property
     def varied(self) -> list[str]:
@@ -397,47 +410,208 @@ def case_inputs(case) -> dict:
             "adhesion_energy_j_m2": ip.adhesion_energy_j_m2, "load_gf": cond.load_gf, "speed_m_s": cond.speed_m_s}
 
 
-def trace_design(space_dict: dict, design: dict) -> dict:
-    """Trace one design (runs in a worker).  Returns {"points": [...], "boundaries": [...],
-    "seconds": s, "worker_peak_mb": m}; a trace that raises becomes one record with
-    ``converged`` False and its message, and the result's ``failed`` holds the message."""
+def trace_design(space_dict: dict, design: dict, warm: dict | None = None) -> dict:
+    """Compute one design (runs in a worker): its traced branches (``mode`` "trace") or its
+    boundaries alone ("boundaries", :func:`locate_design`, warm-started from ``warm``: a
+    finished neighbour's ``states``).  Returns {"points": [...], "boundaries": [...],
+    "seconds": s, "solves": equilibria and augmented Newton iterations, "worker_peak_mb":
+    m, "states": warm starts for neighbours (boundaries mode)}; a design that raises becomes
+    one record with ``converged`` False and its message, and the result's ``failed`` holds
+    the message."""
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
     case = design_case(space, design)  # one slider load and one model per design
-    base = {"design_id": int(design["design_id"]), **case_inputs(case)}
-    points, bounds = [], []
+    did = int(design["design_id"])
+    base = {"design_id": did, **case_inputs(case)}
+    rec = {"points": [], "boundaries": [], "solves": 0, "states": None}
     failed = ""
     try:
-        tr = case.trace(tuple(space.parameters["tp_nm"]))
-        for b_idx, (kind, br) in enumerate(tr.branches()):
-            bid = int(design["design_id"]) * 8 + b_idx
-            s = 0.0
-            prev = None
-            for i, eq in enumerate(br.points):
-                if prev is not None:
-                    s += math.hypot(eq.protrusion_nm - prev.protrusion_nm, eq.min_spacing_nm - prev.min_spacing_nm)
-                prev = eq
-                points.append({**base, "tp_nm": eq.protrusion_nm, "branch_id": bid, "branch_kind": kind,
-                               "point_index": i, "arclength_nm": s, **eq.record(), "message": ""})
-            for b in br.boundaries:
-                bounds.append({**base, "branch_id": bid, "branch_kind": kind, "tp_nm": b.tp_nm,
-                               "min_spacing_nm": b.min_spacing_nm, "kind": b.kind, "point_index": b.index,
-                               "stable_before": b.stable_before, "stable_after": b.stable_after})
-            if not br.converged:
-                points.append(_failure_row(base, bid, kind, br.message))
+        if space.mode == "boundaries":
+            locate_design(case, tuple(space.parameters["tp_nm"]), base, warm, rec)
+        else:
+            _trace_rows(case, tuple(space.parameters["tp_nm"]), base, rec)
     except Exception as exc:  # record the failure, don't lose the design
         failed = f"{type(exc).__name__}: {exc}"
-        points.append(_failure_row(base, int(design["design_id"]) * 8, "flying",
-                                   f"{failed}\n{traceback.format_exc(limit=3)}"))
-    if not points:  # every design has a record in the points table
-        points.append(_failure_row(base, int(design["design_id"]) * 8, "flying", "no equilibrium traced"))
+        rec["points"].append(_failure_row(base, did * 8, "flying", f"{failed}\n{traceback.format_exc(limit=3)}"))
+    if not rec["points"]:  # every design has a record in the points table
+        rec["points"].append(_failure_row(base, did * 8, "flying", "no equilibrium traced"))
     import resource
 
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # peak of this worker so far
-    rec = {"points": points, "boundaries": bounds, "seconds": time.perf_counter() - t0, "worker_peak_mb": rss_mb}
+    rec.pop("pieces", None)  # (branch pieces of a search: not sent back)
+    rec["seconds"] = time.perf_counter() - t0
+    rec["worker_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # peak of this worker so far
     if failed:
         rec["failed"] = failed
     return rec
+
+
+def _branch_id(design_id: int, kind: str) -> int:
+    return design_id * 8 + BRANCH_KINDS.index(kind)
+
+
+def _point_row(base, kind, i, eq, arclength=math.nan, message="") -> dict:
+    return {**base, "tp_nm": eq.protrusion_nm, "branch_id": _branch_id(base["design_id"], kind), "branch_kind": kind,
+            "point_index": i, "arclength_nm": arclength, **eq.record(), "message": message}
+
+
+def _boundary_row(base, kind, b) -> dict:
+    return {**base, "branch_id": _branch_id(base["design_id"], kind), "branch_kind": kind, "tp_nm": b.tp_nm,
+            "min_spacing_nm": b.min_spacing_nm, "kind": b.kind, "point_index": b.index,
+            "stable_before": b.stable_before, "stable_after": b.stable_after}
+
+
+def _trace_rows(case, tp_range, base, rec) -> None:
+    """Mode "trace": every point and boundary of the design's branches."""
+    tr = case.trace(tp_range)
+    for kind, br in tr.branches():
+        s, prev = 0.0, None
+        for i, eq in enumerate(br.points):
+            if prev is not None:
+                s += math.hypot(eq.protrusion_nm - prev.protrusion_nm, eq.min_spacing_nm - prev.min_spacing_nm)
+            prev = eq
+            rec["points"].append(_point_row(base, kind, i, eq, s))
+        rec["boundaries"] += [_boundary_row(base, kind, b) for b in br.boundaries]
+        rec["solves"] += len(br.points)
+        if not br.converged:
+            rec["points"].append(_failure_row(base, _branch_id(base["design_id"], kind), kind, br.message))
+
+
+# the augmented Newton from a neighbour's singular point: a start on a fold of a nearby
+# problem takes a larger first step than FoldSettings' default (0.1 = 1 nm instead of 0.2 nm:
+# 6 iterations instead of 14 from a neighbour 1.5 nm off in TP), and converges in 5-9; one
+# that has not by 20 is too far
+WARM_FOLD = {"max_iter": 20, "radius": 0.1}
+
+
+def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, guesses=None) -> None:
+    """Mode "boundaries": the design's onset and end and the flying state at the low end of
+    the TP range, no full trace, into ``rec`` (points: the start, the onset and the end
+    equilibria, each with a message saying how it was found; boundaries: the onset and the
+    end rows of a trace).
+
+    With ``warm`` (a finished neighbour's ``states``: its start, onset and end solver
+    states, and its ``design_id``) each is solved for from the neighbour's: the start by a
+    warm Newton solve, the onset by the fold system (:func:`physics.folds.locate_fold`),
+    the end by :func:`physics.folds.locate_end`; a fold is accepted on the flying branch
+    (d* > 0) inside the TP range, an end in solid contact (d* below the onset's by 0.5 nm,
+    as :func:`physics.locate_boundaries` asks) between the range's start and the onset,
+    each with the settings :data:`WARM_FOLD`.  An onset not accepted is
+    searched near the neighbour's (:meth:`physics.Case.locate`: chained solves up to 1 nm
+    below it, the augmented system, the continuation if that fails), an end not accepted
+    the trace's way (the jump past the onset, the contact branch followed down to its first
+    loss).  Without ``warm``: the trace's own path (:meth:`physics.Case.trace` with
+    ``boundaries_only``).  ``guesses`` (onset TP, end TP, margin nm: a surrogate's
+    prediction) replace the neighbour's TP as the place to search near, and with them
+    the search near them replaces the cold trace.  ``rec["states"]`` gets this design's
+    states for its neighbours, ``rec["pieces"]`` the branch pieces a search near the guesses
+    followed (name -> :class:`physics.arclength.Branch`)."""
+    from .continuation import JUMP_PAST_FOLD_NM, jump_case, sweep_case
+    from .equilibrium import NM
+    from .folds import FoldSettings, locate_end, locate_fold
+
+    t0, t1 = tp_range
+    warm = warm or {}
+    src = warm.get("design_id")
+    tol = 1e-6
+    start = onset = end = None  # (equilibrium or boundary, how it was found)
+    quick = FoldSettings(**WARM_FOLD)
+
+    def direct(fn, state, ok):
+        r = fn(case, state, quick)
+        rec["solves"] += r.iterations
+        if r.converged and ok(r.equilibrium):
+            return r
+        return None
+
+    if warm.get("start") is not None:
+        eq = case.solve(t0, start=warm["start"])
+        rec["solves"] += 1
+        if eq.converged and eq.stable and eq.min_spacing_nm > 0:
+            start = (eq, f"warm-started from design {src}'s")
+    if warm.get("onset") is not None:
+        r = direct(locate_fold, warm["onset"],
+                   lambda e: t0 - tol <= e.protrusion_nm <= t1 + tol and e.min_spacing_nm > 0)
+        if r is not None:
+            onset = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, "fold", 1, True, False, r.equilibrium),
+                     f"fold solved for directly from design {src}'s in {r.iterations} iterations")
+    if onset is not None and warm.get("end") is not None:
+        d_on = onset[0].min_spacing_nm
+        r = direct(locate_end, warm["end"], lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
+                   and e.min_spacing_nm < d_on - 0.5)
+        if r is not None:
+            kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
+            end = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, 0, True, False, r.equilibrium),
+                   f"{r.kind} solved for directly from design {src}'s in {r.iterations} iterations")
+    searched_end = False  # the contact branch was followed down already
+    if onset is None and (warm.get("onset") is not None or guesses is not None):  # chained, then solved for
+        if guesses is not None:
+            on_guess, end_guess, margin = guesses
+            near = "the guesses"
+        else:
+            on_guess = float(warm["onset"].v[3]) / NM
+            end_guess = float(warm["end"].v[3]) / NM if warm.get("end") is not None else t0
+            margin, near = 1.0, f"design {src}'s"
+        lb = case.locate(on_guess, end_guess, tp_range, margin_nm=margin)
+        rec["solves"] += lb.equilibria
+        rec["pieces"] = lb.pieces
+        how = f"located near {near} ({lb.equilibria} solves: {'; '.join(lb.messages)})"
+        searched_end = True
+        if lb.onset is not None:
+            onset = (lb.onset, how)
+            if lb.end is not None:
+                end = (lb.end, how)
+        elif start is not None:
+            start = (start[0], f"{start[1]}; {how}")
+    elif onset is None:  # the trace's path from a cold start
+        tr = case.trace(tp_range, boundaries_only=True)
+        rec["solves"] += sum(len(b.points) for _, b in tr.branches()) + (tr.jump is not None)
+        searched_end = True
+        fly = tr.flying
+        if fly.points:
+            start = (fly.points[0], "cold start")
+        if tr.onset is None:
+            if not fly.converged:
+                rec["points"].append(_failure_row(base, _branch_id(base["design_id"], "flying"), "flying", fly.message))
+            elif start is not None:
+                start = (start[0], f"cold start; no onset in TP {t0:g}..{t1:g} nm")
+        else:
+            onset = (tr.onset, f"flying branch followed to its fold ({len(fly.points)} equilibria)")
+            if tr.end is not None:
+                end = (tr.end, f"contact branch followed down to its first loss ({len(tr.contact_down.points)} "
+                       "equilibria)")
+            elif tr.contact_down is not None and not tr.contact_down.converged:
+                rec["points"].append(_failure_row(base, _branch_id(base["design_id"], "contact_down"), "contact_down",
+                                                  tr.contact_down.message))
+    if onset is not None and end is None and not searched_end:  # the trace's way: jump, down the contact branch
+        jump = jump_case(case, onset[0].point, onset[0].tp_nm + JUMP_PAST_FOLD_NM)
+        rec["solves"] += 1
+        if jump is not None:
+            down = sweep_case(case, (jump.protrusion_nm, t0), start=jump, max_boundaries=1)
+            rec["solves"] += len(down.points)
+            if down.first_loss is not None:
+                end = (down.first_loss, f"contact branch followed down to its first loss ({len(down.points)} "
+                       "equilibria)")
+            elif not down.converged:
+                rec["points"].append(_failure_row(base, _branch_id(base["design_id"], "contact_down"), "contact_down",
+                                                  down.message))
+    fly = rec.get("pieces", {}).get("flying")
+    if start is None and fly is not None and fly.points and fly.points[0].protrusion_nm == t0:
+        start = (fly.points[0], "cold start")  # the search's own
+    if start is None:
+        eq = case.solve(t0)
+        rec["solves"] += 1
+        start = (eq, "cold start")
+    rec["points"].insert(0, _point_row(base, "flying", 0, start[0], message=start[1]))
+    states = {"design_id": base["design_id"], "start": start[0].state, "onset": None, "end": None}
+    for kind, found, key in (("flying", onset, "onset"), ("contact_down", end, "end")):
+        if found is None:
+            continue
+        b, how = found
+        b = dataclasses.replace(b, index=1 if key == "onset" else 0)  # its row in this design's points
+        rec["points"].append(_point_row(base, kind, b.index, b.point, message=how))
+        rec["boundaries"].append(_boundary_row(base, kind, b))
+        states[key] = b.point.state
+    rec["states"] = states
 
 
 def _failure_row(base, bid, kind, message) -> dict:
@@ -730,6 +904,7 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
         if limit is not None:
             todo = todo[:limit]
         errors = {}
+        states = {}  # boundaries mode: design id -> (unit coordinates, solver states) of this run's designs
 
         def store(job, rec):
             i = int(job[1]["design_id"])
@@ -747,15 +922,25 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
             sha = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()  # noqa: E731
             info[i] = {"points": (sha(pts), len(rec["points"])), "boundaries": (sha(bds), len(rec["boundaries"])),
                        "failed": rec.get("failed", "")}
+            if rec.get("states") is not None and not rec.get("failed"):
+                states[i] = (design_units(space, [job[1]])[0], rec["states"])
             if on_design is not None:
                 on_design(rec)
 
         def on_error(job, exc):
             errors[int(job[1]["design_id"])] = f"{type(exc).__name__}: {exc}"
 
+        prepare = None
+        if space.mode == "boundaries":  # each design warm-started from its nearest finished neighbour
+            todo = [todo[k] for k in path_order(design_units(space, todo))]
+
+            def prepare(job):
+                warm = warm_start(states, design_units(space, [job[1]])[0])
+                return job if warm is None else (*job, warm)
+
         run_parallel(trace_design, [(space.to_dict(), d) for d in todo], store, executor, workers or os.cpu_count(),
                      progress, desc=f"dataset {space.name}", total=len(designs), done=len(designs) - len(todo),
-                     on_error=on_error)
+                     on_error=on_error, prepare=prepare)
         complete = all(int(d["design_id"]) in info for d in designs)
         if complete:
             problem = _merged_problem(out, designs, info, _digest(designs, info))
@@ -782,6 +967,65 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
             raise GenerationError(msg, out, failed, len(designs), complete)
         warnings.warn(msg, RuntimeWarning, stacklevel=2)
     return out
+
+
+def warm_start(finished: dict, u: np.ndarray) -> dict | None:
+    """A warm start (:func:`locate_design`'s ``warm``) for the design at unit coordinates
+    ``u`` from ``finished`` designs (design id -> (unit coordinates, states)): for each of the
+    start, onset and end, the nearest finished design's solver state with its (h_te, pitch,
+    roll, TP) predicted by a linear least-squares fit over the 2 (dims + 1) nearest designs
+    that have it (the nearest's own when fewer than dims + 2 have it).  None without
+    finished designs."""
+    if not finished:
+        return None
+    from .equilibrium import SolverState
+
+    ids = list(finished)
+    units = np.array([finished[i][0] for i in ids]).reshape(len(ids), len(u))
+    order = np.argsort(np.sum((units - u) ** 2, axis=1), kind="stable")
+    warm = {"design_id": ids[order[0]]}
+    dims = len(u)
+    for key in ("start", "onset", "end"):
+        have = [k for k in order if finished[ids[k]][1].get(key) is not None]
+        if not have:
+            warm[key] = None
+            continue
+        near = finished[ids[have[0]]][1][key]
+        use = have[: 2 * (dims + 1)]
+        if dims and len(use) >= dims + 2:
+            A = np.hstack([np.ones((len(use), 1)), units[use] - u])
+            V = np.array([finished[ids[k]][1][key].v for k in use])
+            coef, *_ = np.linalg.lstsq(A, V, rcond=None)
+            near = SolverState(near.p, coef[0], near.shape)
+        warm[key] = near
+    return warm
+
+
+def design_units(space: DesignSpace, designs: list[dict]) -> np.ndarray:
+    """(n, n_varied) coordinates of ``designs`` in the unit cube of the space's varied ranges."""
+    names = space.varied
+    lo = np.array([space.parameters[k][0] for k in names], float)
+    hi = np.array([space.parameters[k][1] for k in names], float)
+    x = np.array([[float(d[k]) for k in names] for d in designs], float).reshape(len(designs), len(names))
+    return (x - lo) / (hi - lo)
+
+
+def path_order(u: np.ndarray) -> list[int]:
+    """A greedy nearest-neighbour path through the points ``u`` (n, dims), from the first:
+    designs run in this order start near one just finished."""
+    n = len(u)
+    if n == 0:
+        return []
+    left = np.ones(n, bool)
+    order = [0]
+    left[0] = False
+    for _ in range(n - 1):
+        d = np.sum((u - u[order[-1]]) ** 2, axis=1)
+        d[~left] = np.inf
+        k = int(np.argmin(d))
+        order.append(k)
+        left[k] = False
+    return order
 
 
 def design_key(space: DesignSpace, design: dict) -> tuple:

@@ -133,7 +133,7 @@ def _died(procs) -> WorkerDied:
 
 def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, executor: Executor | None = None,
                  workers: int | None = None, progress: bool = True, desc: str = "", total: int | None = None,
-                 done: int = 0, on_error: Callable | None = None) -> None:
+                 done: int = 0, on_error: Callable | None = None, prepare: Callable | None = None) -> None:
     """Run ``fn(*job)`` for every job on ``executor`` (default: a local process pool of
     ``workers``) and call ``on_result(job, result)`` in this process as each one finishes,
     with a progress bar over ``total`` (``done`` of them finished before).
@@ -143,8 +143,14 @@ def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, execu
     ``on_error`` the first such error is raised once every other job is done and stored.
     On the local pool a dead worker breaks the pool: the jobs that were running with it
     are rerun each in a worker of its own, so only the job that kills its worker is
-    reported.  The local pool's workers exit when this process dies (even by SIGKILL)."""
+    reported.  The local pool's workers exit when this process dies (even by SIGKILL).
+
+    ``prepare(job)``, if given, makes the arguments of a job in this process just before it
+    is submitted (e.g. a warm start from the jobs finished so far); ``on_result`` and
+    ``on_error`` still get the job itself.  With it, an ``executor`` too gets at most
+    ``workers`` (default: the CPU count) jobs at a time, so later jobs see earlier results."""
     jobs = list(jobs)
+    args = prepare or (lambda job: job)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -167,20 +173,28 @@ def run_parallel(fn: Callable, jobs: Iterable[tuple], on_result: Callable, execu
 
     try:
         if executor is not None:
-            futs = {executor.submit(fn, *job): job for job in jobs}
+            limit = (workers or os.cpu_count() or 1) if prepare is not None else len(jobs)
+            pending = deque(jobs)
+            futs: dict = {}
             try:
-                for fut in as_completed(futs):
-                    try:
-                        res = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - reported, the others go on
-                        fail(futs[fut], exc)
-                        continue
-                    ok(futs[fut], res)
+                while pending or futs:
+                    while pending and len(futs) < limit:
+                        job = pending.popleft()
+                        futs[executor.submit(fn, *args(job))] = job
+                    finished, _ = wait(futs, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        job = futs.pop(fut)
+                        try:
+                            res = fut.result()
+                        except Exception as exc:  # noqa: BLE001 - reported, the others go on
+                            fail(job, exc)
+                            continue
+                        ok(job, res)
             finally:
                 for fut in futs:
                     fut.cancel()
         elif jobs:
-            _run_local(fn, jobs, workers or min(len(jobs), os.cpu_count() or 1), ok, fail)
+            _run_local(fn, jobs, workers or min(len(jobs), os.cpu_count() or 1), ok, fail, args)
     finally:
         if bar is not None:
             bar.close()
@@ -202,7 +216,7 @@ def _settle(fut, job, ok, fail) -> bool:
     return True
 
 
-def _run_local(fn, jobs, n, ok, fail) -> None:
+def _run_local(fn, jobs, n, ok, fail, args=lambda job: job) -> None:
     """The local pool: at most ``n`` jobs in flight, so that when a worker dies the jobs
     that may have died with it (those in flight) are known; each of those is rerun alone in
     a one-worker pool, which tells the job that kills its worker from the bystanders."""
@@ -218,7 +232,7 @@ def _run_local(fn, jobs, n, ok, fail) -> None:
                 while pending and not broken and len(inflight) < n:
                     i = pending.popleft()
                     with _single_thread_env():
-                        inflight[ex.submit(fn, *jobs[i])] = i
+                        inflight[ex.submit(fn, *args(jobs[i]))] = i
                 if not inflight:
                     break
                 finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -241,7 +255,7 @@ def _run_local(fn, jobs, n, ok, fail) -> None:
             for i in batch:
                 ex = _pool(1)
                 with _single_thread_env():
-                    fut = ex.submit(fn, *jobs[i])
+                    fut = ex.submit(fn, *args(jobs[i]))
                 pools[fut] = (i, ex, _processes(ex))
             for fut in as_completed(pools):
                 if not _settle(fut, jobs[pools[fut][0]], ok, fail):

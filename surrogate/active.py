@@ -106,7 +106,7 @@ def run_active(space, out, initial: int = 8, settings: ActiveSettings | None = N
     for r in range(settings.rounds + 1):
         t0 = time.perf_counter()
         sur, dm, info = fit_ensemble(settings.config, settings.members, out / f"round_{r}",
-                                     (f"--data.path={data}", "--data.test_fraction=0",
+                                     (f"--data.path={data}", "--data.boundary_data=null", "--data.test_fraction=0",
                                       f"--data.designs={ids}",
                                       f"--trainer.max_epochs={settings.max_epochs}"), progress=progress)
         prev = done_rounds.get(r)

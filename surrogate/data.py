@@ -141,6 +141,52 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
     return pts, bds, meta
 
 
+BOUNDARY_ID_OFFSET = 10**9  # a boundaries dataset's design ids in the landmark table: offset past the main's
+
+
+def boundary_landmarks(path, parameters, main_meta: dict) -> dict:
+    """The landmark rows (:func:`surrogate.landmarks.landmark_table`) of a boundaries-mode
+    dataset (``python -m physics dataset`` with ``mode: boundaries``: each design's onset,
+    end and start, no traced branches) at ``path``, for a surrogate of the dataset whose
+    metadata is ``main_meta``: the same slider, grid and TP range, and ``parameters``
+    (the main dataset's varied ones) varied or fixed in it; ``ValueError`` naming what
+    differs otherwise.  Its design ids are offset by :data:`BOUNDARY_ID_OFFSET`; ``top``
+    is NaN (not computed in that mode)."""
+    from physics.dataset import DesignSpace
+
+    pts, bds, meta = read_dataset(path)
+    space = DesignSpace(**meta["design_space"])
+    main = DesignSpace(**main_meta["design_space"])
+    off = " (boundary_data=None, --data.boundary_data=null: train without it)"
+    if space.mode != "boundaries":
+        raise ValueError(f"{path}: not a boundaries-mode dataset (its design space's mode is {space.mode!r}){off}")
+    for what, a, b in (("slider", meta.get("slider"), main_meta.get("slider")), ("grid", space.grid, main.grid),
+                       ("TP range", space.parameters["tp_nm"], main.parameters["tp_nm"])):
+        if a != b:
+            raise ValueError(f"{path}: its {what} differs from the main dataset's ({_short_repr(a)} vs "
+                             f"{_short_repr(b)}): its boundaries are not those of the same designs{off}")
+    for k in sorted((set(main.parameters) | set(space.parameters)) - {"tp_nm", *parameters}):
+        if space.parameters.get(k) != main.parameters.get(k):  # the main dataset's fixed values are the surrogate's
+            raise ValueError(f"{path}: {k} is {space.parameters.get(k, 'the default')!r} there, "
+                             f"{main.parameters.get(k, 'the default')!r} in the main dataset{off}")
+    missing = [k for k in space.varied if k not in parameters]
+    if missing:
+        raise ValueError(f"{path}: it varies {missing}, which the surrogate's inputs {list(parameters)} leave "
+                         f"out{off}")
+    keep = pts["converged"].astype(bool)
+    pts = {k: v[keep] for k, v in pts.items()}
+    # the start is the flying row with point index 0 (the onset has 1): its branch position
+    pts["branch_frac"] = pts["point_index"].astype(float)
+    lm = landmark_table(pts, bds, parameters)
+    lm["design_id"] = lm["design_id"] + BOUNDARY_ID_OFFSET
+    return lm
+
+
+def _short_repr(v) -> str:
+    r = repr(v)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
 def _finite_stat(a: np.ndarray, f, default: float) -> list:
     """Column statistic over the finite entries (``default`` for a column with none, and
     a standard deviation never below 1e-6)."""
@@ -205,12 +251,16 @@ class EquilibriumDataModule(L.LightningDataModule):
     its statistics (``normalization``); the model fits its own landmark baseline from the
     training designs' landmarks (``train_landmarks``).
     ``inputs``: the model's inputs; by default the design parameters the dataset's design
-    space varies, then where on which branch (:func:`model_inputs`)."""
+    space varies, then where on which branch (:func:`model_inputs`).
+    ``boundary_data``: a boundaries-mode dataset of the same slider and design space
+    (:func:`boundary_landmarks`) whose designs' onsets and ends join the landmark head's
+    data, split into train / val / test like the main designs (``boundary_splits``; its
+    test designs are a second held-out set of boundaries)."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=None, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
                  num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None,
-                 val_seed: int | None = None):
+                 val_seed: int | None = None, boundary_data: str | None = None):
         super().__init__()
         # the model's hparams record the inputs and targets (the CLI links them to these)
         self.save_hyperparameters(ignore=["inputs", "targets"])
@@ -219,6 +269,7 @@ class EquilibriumDataModule(L.LightningDataModule):
         self.targets = tuple(targets)
         self.normalization: dict | None = None
         self.splits: dict | None = None
+        self.boundary_splits: dict | None = None
         self._data: dict = {}
 
     def _load(self) -> tuple[dict, dict, dict]:
@@ -255,11 +306,19 @@ class EquilibriumDataModule(L.LightningDataModule):
         masks = {k: np.isin(pts["design_id"], ids) for k, ids in self.splits.items()}
         design = [c for c in self.inputs if c not in BRANCH_COORDINATES]
         lm = landmark_table(pts, bounds, design)
+        if hp.boundary_data:
+            extra = boundary_landmarks(hp.boundary_data, design, meta)
+            if self.boundary_splits is None:
+                self.boundary_splits = split_designs(extra["design_id"], hp.val_fraction, hp.test_fraction, hp.seed,
+                                                     hp.val_seed)
+            lm = {k: np.concatenate([lm[k], extra[k]]) for k in lm}
+        lsplits = {k: np.concatenate([v, (self.boundary_splits or {}).get(k, np.zeros(0, np.int64))])
+                   for k, v in self.splits.items()}  # the landmark table's designs per split
         dx = np.log(np.stack([lm[c] for c in design], 1)) if design else np.zeros((len(lm["design_id"]), 0))
         ly = landmark_transform(np.stack([lm[c] for c in LANDMARKS], 1))
         if self.normalization is None:
             tr = masks["train"]
-            ltr = np.isin(lm["design_id"], self.splits["train"])
+            ltr = np.isin(lm["design_id"], lsplits["train"])
             self.normalization = {
                 "inputs": list(self.inputs), "targets": list(self.targets),
                 "x_mean": x[tr].mean(0).tolist(), "x_std": np.maximum(x[tr].std(0), 1e-12).tolist(),
@@ -282,13 +341,13 @@ class EquilibriumDataModule(L.LightningDataModule):
         self.landmarks = {}  # split -> (normalized log design (D, nd), normalized landmarks (D, 8), NaN = none)
         # the training designs' landmarks in float64, from which the model fits its baseline
         # (SurrogateMLP.fit_landmark_baseline)
-        tr = np.isin(lm["design_id"], self.splits["train"])
+        tr = np.isin(lm["design_id"], lsplits["train"])
         self.train_landmarks = (dn[tr], ln[tr])
         for k, m in masks.items():
             self._data[k] = TensorDataset(torch.tensor(xn[m], dtype=torch.float32),
                                           torch.tensor(yn[m], dtype=torch.float32),
                                           torch.tensor(stable[m], dtype=torch.float32))
-            lk = np.isin(lm["design_id"], self.splits[k])
+            lk = np.isin(lm["design_id"], lsplits[k])
             self.landmarks[k] = (torch.tensor(dn[lk], dtype=torch.float32), torch.tensor(ln[lk], dtype=torch.float32))
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
@@ -308,10 +367,13 @@ class EquilibriumDataModule(L.LightningDataModule):
         return self._loader("test", False)
 
     def state_dict(self) -> dict:
-        return {"normalization": self.normalization,
-                "splits": None if self.splits is None else {k: v.tolist() for k, v in self.splits.items()}}
+        as_lists = lambda sp: None if sp is None else {k: v.tolist() for k, v in sp.items()}  # noqa: E731
+        return {"normalization": self.normalization, "splits": as_lists(self.splits),
+                "boundary_splits": as_lists(self.boundary_splits)}
 
     def load_state_dict(self, state: dict) -> None:
         self.normalization = state.get("normalization")
         sp = state.get("splits")
         self.splits = None if sp is None else {k: np.array(v, dtype=np.int64) for k, v in sp.items()}
+        bsp = state.get("boundary_splits")
+        self.boundary_splits = None if bsp is None else {k: np.array(v, dtype=np.int64) for k, v in bsp.items()}

@@ -106,6 +106,8 @@ def _stamp(dm: EquilibriumDataModule, config) -> str:
         h.update(Path(mod.__file__).read_bytes())
     for c in (*dm.inputs, *dm.targets, "design_id", "stable"):
         h.update(np.ascontiguousarray(dm.columns[c]).tobytes())
+    for v in dm.landmark_columns.values():  # (with a boundaries dataset's designs, if any)
+        h.update(np.ascontiguousarray(v).tobytes())
     cfg = Path(config)
     h.update(cfg.read_bytes() if cfg.exists() else b"")
     return h.hexdigest()[:16]
@@ -259,7 +261,8 @@ def _metadata(dm: EquilibriumDataModule, config: str, ckpts: list) -> dict:
         if p != "tp_nm" and p not in dm.inputs and p in cols and np.ptp(cols[p]) == 0:
             fixed[p] = float(cols[p][0])
     space = dm.meta.get("design_space", {}).get("parameters", {})
-    return {"dataset": str(dm.path), "config": config, "tp_range": space.get("tp_nm"),
+    return {"dataset": str(dm.path), "boundary_data": dm.hparams.boundary_data, "config": config,
+            "tp_range": space.get("tp_nm"),
             "design_space": {k: v for k, v in space.items() if k != "tp_nm"}, "fixed_parameters": fixed,
             "splits": {"test": dm.splits["test"].tolist()}, "branch_coordinate": (
                 "branch_frac: arclength fraction along the flying branch (0 at TP=0) or along the whole contact "
@@ -313,6 +316,8 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
         np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m][q])[found].mean())
     res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable[q])[found].mean())
     out = {split: res, "boundaries": boundary_errors(sur, dm, split), "speed": speed(sur)}
+    if dm.boundary_splits is not None and len(dm.boundary_splits[split]):
+        out["boundary_data"] = boundary_data_errors(sur, dm, split)
     return out
 
 
@@ -341,6 +346,23 @@ def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "tes
                                            b[f"{which}_min_spacing_nm"])]
     fold_err = np.abs(b["fold_tp_nm"] - np.array([r["dataset_tp_nm"] for r in res["onset_per_design"]]))
     res["fold_tp_abs_error_mean_nm"] = float(np.nanmean(fold_err))
+    return res
+
+
+def boundary_data_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:
+    """The onset and end errors on the held-out designs of the DataModule's boundaries
+    dataset (``boundary_data``; its ``split`` designs)."""
+    lm = dm.landmark_columns
+    sel = np.isin(lm["design_id"], dm.boundary_splits[split])
+    b = sur.boundaries({p: lm[p][sel] for p in sur.design_parameters}, fold=True)
+    res = {"dataset": dm.hparams.boundary_data, "designs": int(sel.sum())}
+    for which in ("onset", "end"):
+        e_tp = np.abs(b[f"{which}_tp_nm"] - lm[f"{which}_tp_nm"][sel])
+        e_ds = np.abs(b[f"{which}_min_spacing_nm"] - lm[f"{which}_min_spacing_nm"][sel])
+        res[f"{which}_tp_abs_error_mean_nm"] = float(np.nanmean(e_tp))
+        res[f"{which}_tp_abs_error_max_nm"] = float(np.nanmax(e_tp))
+        res[f"{which}_min_spacing_abs_error_mean_nm"] = float(np.nanmean(e_ds))
+        res[f"{which}_found"] = int(np.isfinite(e_tp).sum())
     return res
 
 

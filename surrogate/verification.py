@@ -8,10 +8,16 @@ solves carry the state to ``margin`` below the predicted onset / above the predi
 then the fold and the end are solved for directly with the augmented systems of
 :mod:`physics.folds`, to Newton's precision; where that is not accepted, pseudo-arclength
 continuation finds the stability change to ``ContinuationSettings.boundary_tol`` = 0.01 nm
-in TP).  The answer is the solver's whatever the prediction; a good prediction only makes
-it cheap.  Designs run in parallel (process
-pool or any ``concurrent.futures.Executor``); with ``out_dir`` every finished design is
-stored atomically and a rerun (after an interruption, or with another surrogate) reuses it.
+in TP).  Designs are verified along a nearest-neighbour path, each warm-started from the
+nearest design verified before it (:func:`physics.dataset.warm_start`) when that
+neighbour's boundaries lie within :data:`WARM_MAX_NM` in TP of the design's predicted
+ones: its fold and end are then solved for directly from the neighbour's solver states
+(no chained solves), as the dataset's boundaries mode does, and searched near the
+prediction where they are farther or the result is not accepted.  The answer is the
+solver's whatever the prediction; a good prediction (and close neighbours) only make it
+cheap.  Designs run in parallel (process pool or any ``concurrent.futures.Executor``);
+with ``out_dir`` every finished design is stored atomically and a rerun (after an
+interruption, or with another surrogate) reuses it.
 
 A design is *flagged* when the surrogate was wrong about stability beyond its own stated
 uncertainty: a verified boundary outside the predicted one +- (``flag_sigma`` x std +
@@ -33,6 +39,10 @@ from pathlib import Path
 import numpy as np
 
 SOLVER_TOL_NM = 0.01  # physics.ContinuationSettings().boundary_tol
+# a verified neighbour's onset (end) starts a design's only when it lies this close in TP to
+# the design's predicted onset (end): farther, the augmented Newton from it takes more
+# iterations than the chained solves to the prediction and the Newton from there
+WARM_MAX_NM = 2.0
 
 
 @dataclass
@@ -53,35 +63,40 @@ class Verification:
 
 
 def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
-                  margin_nm: float = 1.0) -> dict:
-    """Locate one design's boundaries near guesses (runs in a worker; see
-    :meth:`physics.case.Case.locate`).  Returns {"onset": {...} | None,
-    "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
-    "equilibria", "seconds", "messages", "failed"}; an exception comes back as ``failed`` and
-    a message."""
+                  margin_nm: float = 1.0, warm: dict | None = None) -> dict:
+    """Locate one design's boundaries near guesses (runs in a worker;
+    :func:`physics.dataset.locate_design` with the guesses: from ``warm``, a verified
+    neighbour's solver states, the augmented systems directly; else, or where that is not
+    accepted, :meth:`physics.case.Case.locate` near the guesses).  Returns {"onset": {...} |
+    None, "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
+    "equilibria", "seconds", "messages", "failed", "states"}; an exception comes back as
+    ``failed`` and a message."""
     import time
 
-    from physics.dataset import DesignSpace, design_case
+    from physics.dataset import DesignSpace, case_inputs, design_case, locate_design
 
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
     rec = {"design_id": design.get("design_id"), "onset": None, "end": None, "pieces": {}, "equilibria": 0,
-           "seconds": 0.0, "messages": [], "failed": False}
+           "seconds": 0.0, "messages": [], "failed": False, "states": None}
+    found = {"points": [], "boundaries": [], "solves": 0, "states": None, "pieces": {}}
     try:
-        res = design_case(space, design).locate(onset_guess, end_guess, tuple(space.parameters["tp_nm"]),
-                                                margin_nm=margin_nm)
+        case = design_case(space, design)
+        locate_design(case, tuple(space.parameters["tp_nm"]), {"design_id": 0, **case_inputs(case)}, warm, found,
+                      guesses=(onset_guess, end_guess, margin_nm))
     except Exception as exc:  # record the failure, don't lose the batch
         rec["failed"] = True
         rec["messages"].append(f"{type(exc).__name__}: {exc}")
         rec["seconds"] = time.perf_counter() - t0
         return rec
-    for which in ("onset", "end"):
-        b = getattr(res, which)
+    for which, kind in (("onset", "flying"), ("end", "contact_down")):
+        b = next((b for b in found["boundaries"] if b["branch_kind"] == kind), None)
         if b is not None:
-            rec[which] = {"tp_nm": b.tp_nm, "min_spacing_nm": b.min_spacing_nm, "kind": b.kind}
+            rec[which] = {"tp_nm": b["tp_nm"], "min_spacing_nm": b["min_spacing_nm"], "kind": b["kind"]}
     rec["pieces"] = {k: {"tp_nm": br.tp_nm.tolist(), "min_spacing_nm": br.min_spacing_nm.tolist(),
-                         "stable": br.stable.tolist()} for k, br in res.pieces.items()}
-    rec.update(equilibria=res.equilibria, seconds=time.perf_counter() - t0, messages=res.messages)
+                         "stable": br.stable.tolist()} for k, br in found["pieces"].items()}
+    rec.update(equilibria=found["solves"], seconds=time.perf_counter() - t0, states=found["states"],
+               messages=list(dict.fromkeys(p["message"] for p in found["points"] if p["message"])))
     return rec
 
 
@@ -140,7 +155,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     ``flagged`` verdict with its ``reason``, and the solver cost (``solver_equilibria``,
     ``solver_seconds``).
     """
-    from physics.dataset import DesignSpace
+    from physics.dataset import DesignSpace, path_order, warm_start
     from physics.files import atomic_write_text
     from physics.jobs import run_parallel
 
@@ -174,15 +189,36 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
         # no predicted onset in range: search the whole range (the solver decides)
         jobs.append((space, design, on if math.isfinite(on) else tp_hi, en if math.isfinite(en) else tp_lo, margin))
 
+    # each design warm-started from the nearest one verified so far (in the designs' own
+    # span: coordinates scaled to the batch's range of each parameter)
+    params = list(model.design_parameters)
+    x = np.array([[r[c] for c in params] for r in rows], float).reshape(len(rows), len(params))
+    lo, span = x.min(0), np.where(np.ptp(x, 0) > 0, np.ptp(x, 0), 1.0)
+    units = (x - lo) / span
+    order = path_order(units[[j[1]["design_id"] for j in jobs]]) if jobs else []
+    jobs = [jobs[k] for k in order]
+    states = {}
+
     def store(job, rec):
         i = int(job[1]["design_id"])
+        st = rec.pop("states", None)
+        if st is not None and not rec.get("failed"):
+            states[i] = (units[i], st)
         results[i] = rec
         if out is not None and not rec.get("failed"):  # a failure is retried by a rerun
             key = _key(space, {k: v for k, v in job[1].items() if k != "design_id"})
             atomic_write_text(out / f"verify-{key}.json", json.dumps(rec))
 
+    def prepare(job):
+        warm = warm_start(states, units[int(job[1]["design_id"])])
+        if warm is not None:  # a neighbour's boundary far from this design's prediction: search near the prediction
+            for key, guess in (("onset", job[2]), ("end", job[3])):
+                if warm[key] is not None and not abs(warm[key].v[3] * 1e9 - guess) <= WARM_MAX_NM:
+                    warm[key] = None
+        return (*job, warm)
+
     run_parallel(verify_design, jobs, store, executor, workers or min(len(jobs), os.cpu_count() or 1), progress,
-                 desc="verify", total=len(rows), done=len(rows) - len(jobs))
+                 desc="verify", total=len(rows), done=len(rows) - len(jobs), prepare=prepare)
 
     table = []
     for i, r in enumerate(rows):

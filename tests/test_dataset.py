@@ -215,8 +215,10 @@ def test_branch_failures_are_data_not_errors(tmp_path, monkeypatch):
 
 def test_killed_run_resumes_without_recomputing(tmp_path):
     """Kill the generator after its first finished design; the same command then finishes
-    the rest and leaves the finished design's file untouched."""
-    space = {**TINY, "samples": 2}
+    the rest and leaves the finished design's file untouched.  (Boundaries mode: the same
+    storage, at less cost per design; the resumed design starts cold, the killed run's
+    warm starts are gone.)"""
+    space = {**TINY, "samples": 2, "mode": "boundaries"}
     spec = tmp_path / "space.json"
     spec.write_text(json.dumps(space))
     out = tmp_path / "out"

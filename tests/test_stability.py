@@ -114,10 +114,11 @@ def test_profile_spellings_agree():
 
 
 def test_sweep_finds_the_fold_of_the_flying_branch():
-    """Continuation from TP = 0 on a coarse grid: stable, then a fold where the protrusion
-    sinks into the lubricant; the fold's TP is the branch's turning point (max TP) and is
-    located to 0.01 nm; the cost per point stays a few Newton iterations."""
-    br = physics.sweep_protrusion(FEMTO, (0.0, 40.0), interface=IP, grid=COARSE)
+    """Continuation from TP = 0 on a coarse grid (41 x 31: the fold's mechanics, not its
+    grid-converged position): stable, then a fold where the protrusion sinks into the
+    lubricant; the fold's TP is the branch's turning point (max TP) and is located to
+    0.01 nm; the cost per point stays a few Newton iterations."""
+    br = physics.sweep_protrusion(FEMTO, (0.0, 40.0), interface=IP, grid=physics.GridSettings(nx=41, ny=31))
     assert br.converged, br.message
     assert br.stable[0] and not br.stable[-1]
     folds = [b for b in br.boundaries if b.kind == "fold"]

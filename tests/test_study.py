@@ -7,7 +7,7 @@ from physics.__main__ import main
 
 def test_study_one_case_coarse_and_resume(tmp_path, capsys):
     out = tmp_path / "study"
-    args = ["study", "--out", str(out), "--cases", "t1.0_B", "--tp-max", "30", "--nx", "61", "--ny", "45",
+    args = ["study", "--out", str(out), "--cases", "t1.0_B", "--tp-max", "30", "--nx", "41", "--ny", "31",
             "--workers", "1"]
     assert main(args) == 0
     summary = json.loads((out / "study.json").read_text())

@@ -47,11 +47,13 @@ class FakeSurrogate:
 
 @pytest.fixture(scope="module")
 def verified(tmp_path_factory):
-    ids = [2, 10]
-    fake = FakeSurrogate(ids, offsets=[0.0, 0.8])  # design 10's prediction is 0.8 nm too high
+    # two neighbours (0.13 apart in the unit square of the design space, onsets 1.5 nm
+    # apart), one after the other: the second starts from the first's solver states
+    ids = [2, 22]
+    fake = FakeSurrogate(ids, offsets=[0.0, 0.8])  # design 22's prediction is 0.8 nm too high
     designs = {k: np.array([reference(i)[0][k] for i in ids]) for k in ("lube_nm", "steepness")}
     out = tmp_path_factory.mktemp("verify")
-    return ids, fake, designs, out, verify(fake, designs, workers=2, progress=False, out_dir=out)
+    return ids, fake, designs, out, verify(fake, designs, workers=1, progress=False, out_dir=out)
 
 
 def test_verified_boundaries_are_the_full_traces_to_solver_precision(verified):
@@ -74,6 +76,12 @@ def test_wrong_prediction_is_flagged_and_the_cost_is_a_fraction_of_a_full_trace(
     assert t["onset_wrong_to_nm"][1] == pytest.approx(t["predicted_onset_tp_nm"][1])
     full = [int((PTS["design_id"] == i).sum()) for i in ids]
     assert np.all(t["solver_equilibria"] < 0.5 * np.array(full)), (t["solver_equilibria"], full)
+    # the second design: its fold and end solved for from the first's states (no chained
+    # solves), at half the first's cost or less
+    msgs = ver.rows[1]["messages"]
+    assert any("fold solved for directly from design 0's" in m for m in msgs), msgs
+    assert any("branch point (symmetric) solved for directly from design 0's" in m for m in msgs), msgs
+    assert t["solver_equilibria"][1] <= 0.5 * t["solver_equilibria"][0], t["solver_equilibria"]
     assert ver.summary["flagged"] == 1 and ver.summary["solver_seconds"] > 0
 
 
