@@ -40,18 +40,19 @@ from .slider import (
     GF,
     Conditions,
     Protrusion,
+    ProtrusionMap,
     Region,
     Slider,
     SliderFormatError,
+    load_protrusion_map,
     recess_from_array,
 )
 
 __all__ = [
     "Boundary", "Branch", "BranchSet", "Case", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
-    "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion", "Region",
-    "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status", "interface_pressures", "interface_table",
-    "load_slider",
-    "locate_boundaries", "make_grid", "recess_from_array", "slip", "solve_equilibrium", "solve_pressure",
-    "sweep_protrusion",
-    "save_cml", "trace_branches",
+    "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion",
+    "ProtrusionMap", "Region", "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status",
+    "interface_pressures", "interface_table", "load_protrusion_map", "load_slider", "locate_boundaries", "make_grid",
+    "recess_from_array", "save_cml", "slip", "solve_equilibrium", "solve_pressure", "sweep_protrusion",
+    "trace_branches",
 ]

@@ -3,11 +3,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from importlib import resources
 from pathlib import Path
 
 from .cml import slider_from_cml
-from .slider import Slider, slider_from_json_text
+from .slider import Slider, load_protrusion_map, slider_from_json_text
 
 
 def builtin_sliders() -> list[str]:
@@ -16,10 +17,20 @@ def builtin_sliders() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
 
 
-def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | None = None) -> Slider:
+def load_slider(name_or_path: str | Path = "femto-public", run: str | Path | None = None,
+                protrusion: str | Path | None = None) -> Slider:
     """Load a slider by built-in name (``"femto-public"``), from a JSON file, or from a CML
     Air ``rail.dat`` (with its ``run.dat`` as ``run`` for the operating conditions; without
-    it the slider gets default conditions)."""
+    it the slider gets default conditions).  ``protrusion``: a protrusion map file
+    (:func:`physics.slider.load_protrusion_map`: CSV or NPZ) that replaces the slider's
+    protrusion (CML files carry none)."""
+    slider = _load(name_or_path, run)
+    if protrusion is None:
+        return slider
+    return dataclasses.replace(slider, protrusion=load_protrusion_map(protrusion))
+
+
+def _load(name_or_path, run) -> Slider:
     path = Path(name_or_path)
     if path.suffix.lower() == ".dat" or (path.is_dir() and (path / "rail.dat").exists()):
         if not path.exists():

@@ -19,7 +19,9 @@ of the format as a comment.  Keys (``*`` = required):
 * each of ``regions`` (painted in order, later over earlier): ``name``, ``description``,
   ``recess_nm*``, ``polygon*`` (>= 3 ``[x, y]`` vertices in mm, non-zero area);
 * ``protrusion``: ``description``, ``center_mm*``, ``half_width_mm*``, ``base_peak_nm``,
-  ``steepened_scale``, ``flattened_scale``;
+  ``steepened_scale``, ``flattened_scale`` (the analytic bump); or ``map*`` (a protrusion
+  map file, CSV or NPZ, relative to the slider file: :func:`load_protrusion_map`) with the
+  two scales;
 * ``operating`` (all optional, defaults of :class:`Conditions`): ``description``,
   ``disk_speed_m_s``, ``skew_deg``, ``ambient_pressure_pa``, ``mean_free_path_nm``,
   ``viscosity_pa_s``, ``load_gf``, ``pitch_static_torque_uNm``, ``roll_static_torque_uNm``,
@@ -538,14 +540,155 @@ class Protrusion:
 
     def scale_for(self, profile) -> float:
         """Width scale of a named profile ``"B"``, ``"I"``, ``"J"`` or a float."""
-        if isinstance(profile, str):
-            table = {"B": 1.0, "I": self.steepened_scale, "J": self.flattened_scale}
-            if profile.upper() not in table:
-                raise ValueError(f"unknown protrusion profile {profile!r}; use 'B', 'I', 'J' or a float")
-            return table[profile.upper()]
-        scale = float(profile)
+        return _scale_for(self, profile)
+
+
+def _scale_for(p, profile) -> float:
+    if isinstance(profile, str):
+        table = {"B": 1.0, "I": p.steepened_scale, "J": p.flattened_scale}
+        if profile.upper() not in table:
+            raise ValueError(f"unknown protrusion profile {profile!r}; use 'B', 'I', 'J' or a float")
+        return table[profile.upper()]
+    scale = float(profile)
+    _positive("protrusion width scale", scale)
+    return scale
+
+
+@dataclass(frozen=True, eq=False)
+class ProtrusionMap:
+    """A gridded thermal protrusion shape (e.g. from a finite-element or CML TFC run):
+    heights on the nodes of a rectangular grid ``x_m`` (nx,) x ``y_m`` (ny,), ``height``
+    (nx, ny) in any unit (normalized here to a unit peak; the TP sets the peak), bilinear
+    between the nodes and zero outside the map.  A width ``scale`` stretches the map about
+    its peak, as for the analytic bump: shape(x, y, s) = m(px + (x - px) / s, py + (y - py) / s).
+    ``center_m`` is the peak's position, ``half_width_m`` the largest distance from it to a
+    node of non-zero height in x and y.  ``source`` names the file (for errors and the JSON
+    form).  Read files with :func:`load_protrusion_map`."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    height: np.ndarray
+    source: str = ""
+    steepened_scale: float = 0.8
+    flattened_scale: float = 1.25
+    base_peak_m: float = 0.0
+
+    def __post_init__(self):
+        what = f"protrusion map {self.source}".rstrip()
+        x, y = (np.asarray(a, float) for a in (self.x_m, self.y_m))
+        h = np.asarray(self.height, float)
+        for name, a in (("x", x), ("y", y)):
+            if a.ndim != 1 or len(a) < 2 or not np.all(np.isfinite(a)) or not np.all(np.diff(a) > 0):
+                raise ValueError(f"{what}: its {name} axis must be at least 2 finite, strictly increasing values")
+        if h.shape != (len(x), len(y)):
+            raise ValueError(f"{what}: height has shape {h.shape}, the axes need ({len(x)}, {len(y)})")
+        bad = ~np.isfinite(h)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise ValueError(f"{what}: {int(bad.sum())} heights are NaN or infinite (the first at x = "
+                             f"{x[i] * 1e3:.6g} mm, y = {y[j] * 1e3:.6g} mm)")
+        if not h.max() > 0:
+            raise ValueError(f"{what}: no positive height (the map's peak sets the protrusion's shape)")
+        if h.min() < -1e-9 * h.max():
+            raise ValueError(f"{what}: negative heights (down to {h.min():.3g} with a peak of {h.max():.3g}); a "
+                             "protrusion only moves the surface toward the disk")
+        h = np.maximum(h / h.max(), 0.0)
+        i, j = np.unravel_index(int(np.argmax(h)), h.shape)
+        on = h > 0
+        xi, yj = np.nonzero(on)
+        half = (float(np.abs(x[xi] - x[i]).max()) or float(np.diff(x).min()),
+                float(np.abs(y[yj] - y[j]).max()) or float(np.diff(y).min()))
+        for name, v in (("x_m", x), ("y_m", y), ("height", h)):
+            v.setflags(write=False)
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "center_m", (float(x[i]), float(y[j])))
+        object.__setattr__(self, "half_width_m", half)
+        check_range("protrusion steepened_scale", self.steepened_scale, "width_scale")
+        check_range("protrusion flattened_scale", self.flattened_scale, "width_scale")
+
+    def shape(self, x: Array, y: Array, scale: float = 1.0) -> Array:
+        """Unit-peak protrusion shape at (x, y) in m for a width scale factor (bilinear)."""
+        from scipy.interpolate import RegularGridInterpolator
+
         _positive("protrusion width scale", scale)
-        return scale
+        px, py = self.center_m
+        xs = px + (np.asarray(x, float) - px) / scale
+        ys = py + (np.asarray(y, float) - py) / scale
+        xs, ys = np.broadcast_arrays(xs, ys)
+        f = RegularGridInterpolator((self.x_m, self.y_m), self.height, bounds_error=False, fill_value=0.0)
+        return f(np.stack([xs.ravel(), ys.ravel()], -1)).reshape(xs.shape)
+
+    def scale_for(self, profile) -> float:
+        """Width scale of a named profile ``"B"``, ``"I"``, ``"J"`` or a float."""
+        return _scale_for(self, profile)
+
+    def covers(self, x: float, y: float) -> bool:
+        return bool(self.x_m[0] <= x <= self.x_m[-1] and self.y_m[0] <= y <= self.y_m[-1])
+
+
+PROTRUSION_MAP_SUFFIXES = (".csv", ".npz")
+
+
+def load_protrusion_map(path, steepened_scale: float = 0.8, flattened_scale: float = 1.25) -> ProtrusionMap:
+    """Read a protrusion map (:class:`ProtrusionMap`) from ``path``:
+
+    * ``.csv``: a header naming ``x_mm``, ``y_mm`` and one height column (any other name,
+      e.g. ``height_nm``; any unit: the map is normalized to a unit peak), then one row per
+      node of a rectangular grid, in any order (every node once);
+    * ``.npz`` (NumPy, read without pickle): arrays ``x_mm`` (nx), ``y_mm`` (ny) and
+      ``height`` (nx, ny).
+
+    ``ValueError`` naming the file for anything else (missing nodes or columns, NaNs, an
+    axis that is not increasing); ``FileNotFoundError`` for a missing file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"protrusion map {str(path)!r} does not exist")
+    suffix = path.suffix.lower()
+    kw = {"source": str(path), "steepened_scale": steepened_scale, "flattened_scale": flattened_scale}
+    if suffix == ".npz":
+        names = ("x_mm", "y_mm", "height")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = sorted(z.files)
+                arrays = [np.asarray(z[k], float) for k in names if k in files]
+        except Exception as exc:  # noqa: BLE001 - not an npz, object arrays (pickle refused), a truncated file
+            raise ValueError(f"{path}: not a readable NumPy .npz of plain numeric arrays ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:200]})") from None
+        missing = [k for k in names if k not in files]
+        if missing:
+            raise ValueError(f"{path}: no array(s) {missing} (it has {files}); a protrusion map holds x_mm (nx), "
+                             "y_mm (ny) and height (nx, ny)")
+        x, y, h = arrays
+        return ProtrusionMap(x * 1e-3, y * 1e-3, h, **kw)
+    if suffix != ".csv":
+        raise ValueError(f"{path}: a protrusion map is a .csv table or a .npz of arrays, not {suffix or 'no suffix'!r}")
+    import csv
+
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError(f"{path}: empty")
+    head = [c.strip() for c in rows[0]]
+    hcols = [c for c in head if c not in ("x_mm", "y_mm")]
+    if "x_mm" not in head or "y_mm" not in head or len(hcols) != 1:
+        raise ValueError(f"{path}: the header must name x_mm, y_mm and one height column, got {head}")
+    ix, iy, ih = head.index("x_mm"), head.index("y_mm"), head.index(hcols[0])
+    try:
+        data = np.array([[float(r[ix]), float(r[iy]), float(r[ih])] for r in rows[1:] if r], float)
+    except (ValueError, IndexError) as exc:
+        raise ValueError(f"{path}: a row is not three numbers x_mm, y_mm, {hcols[0]} ({exc})") from None
+    if len(data) < 4:
+        raise ValueError(f"{path}: {len(data)} rows; a map needs at least 2 x 2 nodes")
+    xs, ys = np.unique(data[:, 0]), np.unique(data[:, 1])
+    grid = np.full((len(xs), len(ys)), np.nan)
+    count = np.zeros(grid.shape, int)
+    i, j = np.searchsorted(xs, data[:, 0]), np.searchsorted(ys, data[:, 1])
+    np.add.at(count, (i, j), 1)
+    grid[i, j] = data[:, 2]
+    if count.max() > 1 or count.min() < 1:
+        raise ValueError(f"{path}: not a rectangular grid with every node once ({int((count == 0).sum())} of "
+                         f"{len(xs)} x {len(ys)} nodes missing, {int((count > 1).sum())} repeated)")
+    return ProtrusionMap(xs * 1e-3, ys * 1e-3, grid, **kw)
 
 
 @dataclass(frozen=True, eq=False)
@@ -569,7 +712,7 @@ class Slider:
     regions: tuple[Region, ...] = ()
     transducer_m: tuple[float, float] | None = None
     pivot_m: tuple[float, float] | None = None
-    protrusion: Protrusion | None = None
+    protrusion: Protrusion | ProtrusionMap | None = None
     conditions: Conditions = field(default_factory=Conditions)
     recess_fn: RecessFn | None = None
     edges_x_m: tuple[float, ...] = ()
@@ -600,6 +743,10 @@ class Slider:
             if not isinstance(e, (tuple, list)) or len(e) != 4 or not all(_is_finite_number(v) for v in e):
                 raise ValueError(f"step_edges_m[{i}] must be four finite numbers (x1, y1, x2, y2), got {e!r}")
         p = self.protrusion
+        if isinstance(p, ProtrusionMap) and not p.covers(*self.transducer_m):
+            raise ValueError(f"the protrusion map {p.source} (x {p.x_m[0] * 1e3:.6g}..{p.x_m[-1] * 1e3:.6g} mm, y "
+                             f"{p.y_m[0] * 1e3:.6g}..{p.y_m[-1] * 1e3:.6g} mm) does not cover the transducer at "
+                             f"{tuple(round(v * 1e3, 6) for v in self.transducer_m)} mm")
         if p is not None:
             (cx, cy), (ax, ay) = p.center_m, p.half_width_m
             if cx + ax <= 0 or cx - ax >= self.length_m or cy + ay <= 0 or cy - ay >= self.width_m:
@@ -685,7 +832,11 @@ class Slider:
                 **({"imf_a_j": c.imf_a_j, "imf_b_jm6": c.imf_b_jm6} if c.imf_a_j or c.imf_b_jm6 else {}),
             },
         }
-        if self.protrusion is not None:
+        if isinstance(self.protrusion, ProtrusionMap):
+            p = self.protrusion
+            out["protrusion"] = {"map": str(Path(p.source).resolve()), "steepened_scale": p.steepened_scale,
+                                 "flattened_scale": p.flattened_scale}
+        elif self.protrusion is not None:
             p = self.protrusion
             out["protrusion"] = {
                 "center_mm": [v * 1e3 for v in p.center_m],
@@ -724,7 +875,7 @@ _TOP_KEYS = frozenset({"name", "description", "length_mm", "width_mm", "thicknes
                        "transducer_mm", "pivot_mm", "protrusion", "operating"})
 _REGION_KEYS = frozenset({"name", "description", "recess_nm", "polygon"})
 _PROTRUSION_KEYS = frozenset({"description", "center_mm", "half_width_mm", "base_peak_nm", "steepened_scale",
-                              "flattened_scale"})
+                              "flattened_scale", "map"})
 _OPERATING_KEYS = frozenset({"description", "disk_speed_m_s", "skew_deg", "ambient_pressure_pa",
                              "mean_free_path_nm", "viscosity_pa_s", "load_gf", "pitch_static_torque_uNm",
                              "roll_static_torque_uNm", "slip", "disk_radius_mm", "shear_mean_free_path",
@@ -842,6 +993,9 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
     if "protrusion" in data:
         pr = data["protrusion"]
         rd.keys(pr, _PROTRUSION_KEYS, "protrusion")
+    if "protrusion" in data and isinstance(pr, dict) and "map" in pr:
+        protrusion = _json_protrusion_map(rd, pr, source)
+    elif "protrusion" in data:
         center = rd.get(pr, "center_mm", "protrusion", kind="point")
         half = rd.get(pr, "half_width_mm", "protrusion", kind="point")
         for i, v in enumerate(half):
@@ -913,6 +1067,25 @@ def slider_from_dict(data: dict, source: str = "<dict>") -> Slider:
         raise
     except ValueError as exc:
         rd.fail("slider", str(exc))
+
+
+def _json_protrusion_map(rd, pr: dict, source: str) -> ProtrusionMap:
+    """A JSON slider's ``"protrusion": {"map": "file.csv"}`` (a path relative to the slider
+    file's folder), with its optional scales; no analytic-bump keys next to it."""
+    extra = sorted(k for k in ("center_mm", "half_width_mm", "base_peak_nm") if k in pr)
+    if extra:
+        rd.fail("protrusion", f"has a map and the analytic bump's {extra}: give one or the other")
+    name = pr["map"]
+    if not (isinstance(name, str) and name.strip()):
+        rd.fail("protrusion.map", f"must be the path of a protrusion map file, got {name!r}")
+    folder = Path(source).parent if Path(source).is_file() else Path(".")
+    path = Path(name) if Path(name).is_absolute() else folder / name
+    scales = {k: rd.get(pr, k, "protrusion", required=False, default=d, quantity="width_scale")
+              for k, d in (("steepened_scale", 0.8), ("flattened_scale", 1.25))}
+    try:
+        return load_protrusion_map(path, **scales)
+    except (ValueError, OSError) as exc:
+        raise SliderFormatError(f"{source}: protrusion.map: {exc}") from None
 
 
 def slider_from_json_text(text: str, source: str) -> Slider:
