@@ -27,14 +27,17 @@ from pathlib import Path
 import numpy as np
 
 from physics.dataset import DesignSpace, generate, read_dataset, read_metadata
+from surrogate.landmarks import first_loss_row
 
 
 def first_losses(bd) -> dict:
+    """(design id, "flying" | "contact_down") -> (TP, d*) of the onset / the end."""
     out = {}
-    for i, kind, tp, ds, before, after in zip(bd["design_id"], bd["branch_kind"], bd["tp_nm"], bd["min_spacing_nm"],
-                                              bd["stable_before"], bd["stable_after"]):
-        if before and not after and (int(i), kind) not in out and kind in ("flying", "contact_down"):
-            out[(int(i), kind)] = (float(tp), float(ds))
+    for i in np.unique(bd["design_id"]):
+        for kind in ("flying", "contact_down"):
+            r = first_loss_row(bd, i, kind)
+            if r is not None:
+                out[(int(i), kind)] = (float(bd["tp_nm"][r]), float(bd["min_spacing_nm"][r]))
     return out
 
 

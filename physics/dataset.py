@@ -105,6 +105,7 @@ from .files import (
     json_loads_unique,
     remove_stale_temps,
 )
+from .folds import FoldSettings
 from .jobs import run_parallel
 
 SCHEMA_VERSION = "1.0"
@@ -480,7 +481,7 @@ def _trace_rows(case, tp_range, base, rec) -> None:
 # problem takes a larger first step than FoldSettings' default (0.1 = 1 nm instead of 0.2 nm:
 # 6 iterations instead of 14 from a neighbour 1.5 nm off in TP), and converges in 5-9; one
 # that has not by 20 is too far
-WARM_FOLD = {"max_iter": 20, "radius": 0.1}
+WARM_FOLD = FoldSettings(max_iter=20, radius=0.1)
 
 
 def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, guesses=None) -> None:
@@ -507,17 +508,16 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     followed (name -> :class:`physics.arclength.Branch`)."""
     from .continuation import JUMP_PAST_FOLD_NM, jump_case, sweep_case
     from .equilibrium import NM
-    from .folds import FoldSettings, locate_end, locate_fold
+    from .folds import locate_end, locate_fold
 
     t0, t1 = tp_range
     warm = warm or {}
     src = warm.get("design_id")
     tol = 1e-6
     start = onset = end = None  # (equilibrium or boundary, how it was found)
-    quick = FoldSettings(**WARM_FOLD)
 
     def direct(fn, state, ok):
-        r = fn(case, state, quick)
+        r = fn(case, state, WARM_FOLD)
         rec["solves"] += r.iterations
         if r.converged and ok(r.equilibrium):
             return r

@@ -660,7 +660,7 @@ def load_protrusion_map(path, steepened_scale: float = 0.8, flattened_scale: flo
                              "y_mm (ny) and height (nx, ny)")
         x, y, h = arrays
         return ProtrusionMap(x * 1e-3, y * 1e-3, h, **kw)
-    if suffix != ".csv":
+    if suffix not in PROTRUSION_MAP_SUFFIXES:
         raise ValueError(f"{path}: a protrusion map is a .csv table or a .npz of arrays, not {suffix or 'no suffix'!r}")
     import csv
 

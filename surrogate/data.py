@@ -152,7 +152,7 @@ def boundary_landmarks(path, parameters, main_meta: dict) -> dict:
     (the main dataset's varied ones) varied or fixed in it; ``ValueError`` naming what
     differs otherwise.  Its design ids are offset by :data:`BOUNDARY_ID_OFFSET`; ``top``
     is NaN (not computed in that mode)."""
-    from physics.dataset import DesignSpace
+    from physics.dataset import DesignSpace, _short  # (a bounded repr for error messages)
 
     pts, bds, meta = read_dataset(path)
     space = DesignSpace(**meta["design_space"])
@@ -163,8 +163,8 @@ def boundary_landmarks(path, parameters, main_meta: dict) -> dict:
     for what, a, b in (("slider", meta.get("slider"), main_meta.get("slider")), ("grid", space.grid, main.grid),
                        ("TP range", space.parameters["tp_nm"], main.parameters["tp_nm"])):
         if a != b:
-            raise ValueError(f"{path}: its {what} differs from the main dataset's ({_short_repr(a)} vs "
-                             f"{_short_repr(b)}): its boundaries are not those of the same designs{off}")
+            raise ValueError(f"{path}: its {what} differs from the main dataset's ({_short(a)} vs "
+                             f"{_short(b)}): its boundaries are not those of the same designs{off}")
     for k in sorted((set(main.parameters) | set(space.parameters)) - {"tp_nm", *parameters}):
         if space.parameters.get(k) != main.parameters.get(k):  # the main dataset's fixed values are the surrogate's
             raise ValueError(f"{path}: {k} is {space.parameters.get(k, 'the default')!r} there, "
@@ -180,11 +180,6 @@ def boundary_landmarks(path, parameters, main_meta: dict) -> dict:
     lm = landmark_table(pts, bds, parameters)
     lm["design_id"] = lm["design_id"] + BOUNDARY_ID_OFFSET
     return lm
-
-
-def _short_repr(v) -> str:
-    r = repr(v)
-    return r if len(r) <= 80 else r[:77] + "..."
 
 
 def _finite_stat(a: np.ndarray, f, default: float) -> list:

@@ -332,12 +332,7 @@ def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "tes
             r = first_loss_row(bd, i, kind)
             ref_tp.append(bd["tp_nm"][r] if r is not None else np.nan)
             ref_ds.append(bd["min_spacing_nm"][r] if r is not None else np.nan)
-        e_tp = np.abs(b[f"{which}_tp_nm"] - np.array(ref_tp))
-        e_ds = np.abs(b[f"{which}_min_spacing_nm"] - np.array(ref_ds))
-        res[f"{which}_tp_abs_error_mean_nm"] = float(np.nanmean(e_tp))
-        res[f"{which}_tp_abs_error_max_nm"] = float(np.nanmax(e_tp))
-        res[f"{which}_min_spacing_abs_error_mean_nm"] = float(np.nanmean(e_ds))
-        res[f"{which}_found"] = int(np.isfinite(e_tp).sum())
+        res.update(_error_stats(which, b, np.array(ref_tp), np.array(ref_ds)))
         res[f"{which}_per_design"] = [
             {"design_id": int(i), "dataset_tp_nm": float(t), "predicted_tp_nm": float(pt),
              "predicted_tp_std_nm": float(ps), "dataset_min_spacing_nm": float(d),
@@ -357,13 +352,19 @@ def boundary_data_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str =
     b = sur.boundaries({p: lm[p][sel] for p in sur.design_parameters}, fold=True)
     res = {"dataset": dm.hparams.boundary_data, "designs": int(sel.sum())}
     for which in ("onset", "end"):
-        e_tp = np.abs(b[f"{which}_tp_nm"] - lm[f"{which}_tp_nm"][sel])
-        e_ds = np.abs(b[f"{which}_min_spacing_nm"] - lm[f"{which}_min_spacing_nm"][sel])
-        res[f"{which}_tp_abs_error_mean_nm"] = float(np.nanmean(e_tp))
-        res[f"{which}_tp_abs_error_max_nm"] = float(np.nanmax(e_tp))
-        res[f"{which}_min_spacing_abs_error_mean_nm"] = float(np.nanmean(e_ds))
-        res[f"{which}_found"] = int(np.isfinite(e_tp).sum())
+        res.update(_error_stats(which, b, lm[f"{which}_tp_nm"][sel], lm[f"{which}_min_spacing_nm"][sel]))
     return res
+
+
+def _error_stats(which: str, pred: dict, ref_tp, ref_ds) -> dict:
+    """Mean and max |error| of the predicted ``which`` boundary's TP, mean |error| of its
+    d*, and how many designs have it on both sides (NaN: none)."""
+    e_tp = np.abs(pred[f"{which}_tp_nm"] - ref_tp)
+    e_ds = np.abs(pred[f"{which}_min_spacing_nm"] - ref_ds)
+    return {f"{which}_tp_abs_error_mean_nm": float(np.nanmean(e_tp)),
+            f"{which}_tp_abs_error_max_nm": float(np.nanmax(e_tp)),
+            f"{which}_min_spacing_abs_error_mean_nm": float(np.nanmean(e_ds)),
+            f"{which}_found": int(np.isfinite(e_tp).sum())}
 
 
 def speed(sur: Surrogate, repeats: int = 3) -> dict:

@@ -11,6 +11,7 @@ import pytest
 from physics.dataset import DesignSpace, design_case, generate, path_order, read_dataset, warm_start
 from physics.equilibrium import SolverState
 from physics.jobs import run_parallel
+from surrogate.landmarks import first_loss_row
 
 SPACE = {"name": "bnd", "parameters": {"tp_nm": [0.0, 30.0], "lube_nm": [0.95, 1.05], "steepness": 1.0},
          "samples": 3, "grid": {"nx": 31, "ny": 25}, "mode": "boundaries"}
@@ -21,12 +22,6 @@ def boundaries_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("bnd")
     generate(DesignSpace(**SPACE), out, workers=1, progress=False)
     return out
-
-
-def _first_loss(bd, i, kind):
-    r = np.flatnonzero((bd["design_id"] == i) & (bd["branch_kind"] == kind) & bd["stable_before"]
-                       & ~bd["stable_after"])
-    return r[0] if len(r) else None
 
 
 def test_boundaries_are_the_sweeps_to_their_precision(boundaries_dataset):
@@ -49,7 +44,7 @@ def test_boundaries_are_the_sweeps_to_their_precision(boundaries_dataset):
         start = rows & (pts["point_index"] == 0) & (pts["branch_kind"] == "flying")
         assert pts["tp_nm"][start][0] == 0.0 and pts["stable"][start][0]
     i = direct[-1]
-    on, end = _first_loss(bd, i, "flying"), _first_loss(bd, i, "contact_down")
+    on, end = first_loss_row(bd, i, "flying"), first_loss_row(bd, i, "contact_down")
     ref = design_case(space, space.designs()[i]).locate(bd["tp_nm"][on], bd["tp_nm"][end], (0.0, 30.0),
                                                         method="continuation")
     for r, b in ((on, ref.onset), (end, ref.end)):
@@ -130,7 +125,7 @@ def test_datamodule_trains_the_landmark_head_on_a_boundaries_dataset(boundaries_
     assert np.isnan(lm["top_tp_nm"][extra]).all()
     assert len(dm.train_landmarks[0]) == 4  # every design trains the landmark head (no held-out fraction)
     _, bd, _ = read_dataset(boundaries_dataset)
-    r = _first_loss(bd, 2, "flying")
+    r = first_loss_row(bd, 2, "flying")
     assert lm["onset_tp_nm"][lm["design_id"] == BOUNDARY_ID_OFFSET + 2][0] == bd["tp_nm"][r]
     assert json.loads(json.dumps(dm.state_dict()))["boundary_splits"]["train"]
     with pytest.raises(ValueError, match="not a boundaries-mode dataset"):
