@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 
 from physics import dataset as ds
 from physics.dataset import DesignSpace
+from physics.design import short
 from physics.grid import GridSettings
 
 SCALE = float(os.environ.get("HDI_FUZZ_SCALE", "1"))
@@ -167,12 +168,17 @@ def check_usable(space: DesignSpace) -> None:
 
 
 def names_a_field(msg: str, names) -> bool:
+    """The message names one of the fields: as it is, by its repr, or by the bounded repr
+    of a long or escape-heavy name (physics.design.short: a malformed file may hold anything)."""
     body = msg.split(": ", 1)[1] if ": " in msg else msg
-    return any(str(n) in body or repr(n) in body for n in names)
+    return any(str(n) in body or repr(n) in body or short(n) in body for n in names)
 
 
 @fuzz_settings(300)
 @given(muts=st.lists(mutation(), min_size=1, max_size=3), fmt=st.sampled_from(["yaml", "json"]))
+@example(muts=[(("add", "000\x1f\x1f\x1f\x1f\U0001342f\U00018cd6\U00018d09\U0001da8c", 0.0),
+                ["000\x1f\x1f\x1f\x1f\U0001342f\U00018cd6\U00018d09\U0001da8c"])],
+         fmt="yaml")  # found by the fuzzer: a short name whose repr is long (escapes) is shown bounded
 def test_mutated_design_spaces_load_or_name_the_field(muts, fmt):
     data = json.loads(json.dumps(BASE))
     names = []
