@@ -23,12 +23,14 @@ def qbar(D, model):
     return 6.0 * poiseuille_flow_rate(D, model) / D
 
 
-def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 10e-9, breaks=()):
+def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 10e-9, breaks=(),
+                rtol: float = 1e-10):
     """Infinitely wide slider bearing: solve the 1-D generalized Reynolds equation
     d/dX(Qbar P H^3 P' - Lam P H) = 0, P(0) = P(1) = 1, by shooting on the constant mass
-    flux C with an adaptive stiff ODE integrator (Radau, rtol 1e-10), integrating from the
-    trailing edge back to the leading edge (the stable direction).  ``breaks`` (x in m):
-    where h jumps; the integration restarts there (P is continuous, P' jumps).
+    flux C with an adaptive stiff ODE integrator (Radau, ``rtol`` 1e-10 unless a test needs
+    less), integrating from the trailing edge back to the leading edge (the stable
+    direction).  ``breaks`` (x in m): where h jumps; the integration restarts there (P is
+    continuous, P' jumps).
 
     Returns (X -> P callable, load per unit width in N/m, C)."""
     c = conditions
@@ -48,7 +50,7 @@ def reynolds_1d(h_of_x, length_m: float, conditions: Conditions, h_ref: float = 
         parts, p = [], 1.0
         for a, b in zip(knots[:-1], knots[1:]):
             eps = 1e-13 * (a - b)  # stay on the side of the interval being integrated
-            sol = solve_ivp(rhs, (a - eps, b + eps), [p], args=(C,), method="Radau", rtol=1e-10, atol=1e-12,
+            sol = solve_ivp(rhs, (a - eps, b + eps), [p], args=(C,), method="Radau", rtol=rtol, atol=1e-2 * rtol,
                             dense_output=True)
             parts.append((b, a, sol))
             p = sol.y[0, -1]

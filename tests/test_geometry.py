@@ -112,7 +112,7 @@ def test_step_inside_a_cell_matches_the_1d_step_bearing():
                 i = int(np.searchsorted(x, 0.6 * L))
                 step = x[i] + offset * (x[i + 1] - x[i])
                 P1 = reynolds_1d(lambda xx, xs=step: h_te + pitch * (L - xx) + np.where(xx < xs, 300e-9, 0.0), L,
-                                 s_cut.conditions, breaks=(step,))[0]
+                                 s_cut.conditions, breaks=(step,), rtol=1e-7)[0]  # (1e-7: ample for 0.5 %)
             s = _step_slider(step, nx, cut)
             r = physics.solve_pressure(s, h_te * 1e9, pitch * 1e6, 0.0, grid=grid)
             assert r.converged, r.message
