@@ -30,6 +30,15 @@ import torch
 from torch.utils.data import DataLoader, TensorDataset
 
 from physics.dataset import read_dataset, read_metadata
+from surrogate.columns import (  # noqa: F401  (re-exported: the names data users know)
+    BRANCH_COORDINATES,
+    BRANCH_INPUTS,
+    BRANCH_POSITION,
+    BRANCHES,
+    DEFAULT_INPUTS,
+    DEFAULT_TARGETS,
+    DERIVED,
+)
 from surrogate.landmarks import (
     CONTACT_KNOTS,
     FLYING_KNOTS,
@@ -38,16 +47,6 @@ from surrogate.landmarks import (
     landmark_table,
     landmark_transform,
 )
-
-# derived columns: 1 on the solid-contact branch, the per-branch arclength fraction (0..1)
-# and the landmark-aligned position along the (joined) branch
-DERIVED = ("branch_contact", "arclength_frac", "branch_frac")
-BRANCH_COORDINATES = DERIVED  # inputs that say where on which branch, not which design
-BRANCH_POSITION = ("branch_contact", "branch_frac")  # which branch, where on it
-BRANCH_INPUTS = ("lube_nm", "steepness", *BRANCH_POSITION)
-DEFAULT_INPUTS = BRANCH_INPUTS
-DEFAULT_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
-BRANCHES = ("flying", "contact")
 
 
 def _change_arclength(arc, tp, stable, bound_tp=None):

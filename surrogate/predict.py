@@ -44,9 +44,9 @@ import numpy as np
 import torch
 
 from surrogate import store
-from surrogate.data import BRANCH_COORDINATES, BRANCHES
+from surrogate.columns import BRANCH_COORDINATES, BRANCHES
 from surrogate.landmarks import PINS, pin_curves
-from surrogate.model import StackedEnsemble, SurrogateMLP
+from surrogate.networks import MemberBase, StackedEnsemble
 from surrogate.roots import (
     branch_grid,
     continued_crossings,
@@ -150,14 +150,13 @@ def parse_designs(design_parameters, designs, tp_nm=None, need_tp: bool = True, 
 
 
 class Surrogate:
-    """A deep ensemble of :class:`~surrogate.model.SurrogateMLP` members behind a
-    design-level API.
+    """A deep ensemble of members (:class:`~surrogate.model.SurrogateMLP` as trained,
+    :class:`~surrogate.networks.MemberNet` as loaded) behind a design-level API.
 
     ``model`` maps *physical* inputs (N, n_in), columns in the order ``inputs``, to
     (targets (K, N, n_targets), stability logits (K, N)) -- a
-    :class:`~surrogate.model.StackedEnsemble`, or any callable with that contract (the
-    tests use an analytic one).  ``members`` (the Lightning modules) are needed only by
-    :meth:`save`."""
+    :class:`~surrogate.networks.StackedEnsemble`, or any callable with that contract (the
+    tests use an analytic one).  ``members`` are needed only by :meth:`save`."""
 
     def __init__(self, model, inputs, targets, metadata: dict | None = None, members: list | None = None):
         self.model = model
@@ -174,7 +173,7 @@ class Surrogate:
 
     # -- construction, files -------------------------------------------------------------
     @classmethod
-    def from_members(cls, members: list[SurrogateMLP], metadata: dict | None = None) -> "Surrogate":
+    def from_members(cls, members: list[MemberBase], metadata: dict | None = None) -> "Surrogate":
         for m in members:
             if m.hparams.get("normalization") is None:
                 raise ValueError("every member needs its normalization (train it with a DataModule, or pass "
@@ -188,7 +187,7 @@ class Surrogate:
         (each member's weights, arrays only) and ``surrogate.json`` (inputs, targets,
         normalization, metadata and each member's hyperparameters, plain JSON)."""
         if not self.members:
-            raise ValueError("only a surrogate built from SurrogateMLP members can be saved")
+            raise ValueError("only a surrogate built from members (SurrogateMLP, MemberNet) can be saved")
         from physics.files import atomic_write_text
 
         path = Path(path)

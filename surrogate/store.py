@@ -12,8 +12,9 @@ Format 2 (written by :meth:`surrogate.Surrogate.save`)::
 Format 1 (earlier versions: ``member_K.ckpt``, a torch file) and the Lightning checkpoints
 that training writes are read with ``torch.load(weights_only=True)``, PyTorch's restricted
 unpickler, which accepts tensors and plain containers only.  Either way the network is
-built from the hyperparameters by :class:`~surrogate.model.SurrogateMLP` itself and the
-weights are loaded into it with every name and shape checked.
+built from the hyperparameters as a :class:`~surrogate.networks.MemberNet` (plain PyTorch:
+loading a model does not import Lightning) and the weights are loaded into it with every
+name and shape checked.
 
 A member file must be a plain file name inside the folder (no directory part, no link
 that leads out of it).  A refused or damaged file raises :class:`ModelFileError` naming it.
@@ -21,14 +22,13 @@ that leads out of it).  A refused or damaged file raises :class:`ModelFileError`
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from surrogate.model import SurrogateMLP
+from surrogate.networks import HPARAM_DEFAULTS, MemberBase, MemberNet
 
 FORMAT_VERSION = 2
 METADATA_FILE = "surrogate.json"
@@ -42,7 +42,7 @@ class ModelFileError(ValueError):
 
 
 # -- writing -------------------------------------------------------------------------------
-def save_member(member: SurrogateMLP, path) -> None:
+def save_member(member: MemberBase, path) -> None:
     """The member's state dict as ``path`` (.npz, written atomically)."""
     from physics.files import atomic_target
 
@@ -51,7 +51,7 @@ def save_member(member: SurrogateMLP, path) -> None:
         np.savez(f, **arrays)
 
 
-def member_record(member: SurrogateMLP, weights: str) -> dict:
+def member_record(member: MemberBase, weights: str) -> dict:
     """The member's entry in ``surrogate.json``: its weights file and hyperparameters."""
     return {"weights": weights, "hyper_parameters": _plain(dict(member.hparams), "hyper_parameters")}
 
@@ -72,7 +72,7 @@ def read_metadata(folder) -> dict:
     return meta
 
 
-def load_members(folder) -> tuple[list[SurrogateMLP], dict]:
+def load_members(folder) -> tuple[list[MemberNet], dict]:
     """(members, metadata) of a model folder (format 1 or 2), loaded without running code
     from any of its files."""
     folder = Path(folder)
@@ -111,7 +111,7 @@ def member_path(folder, name) -> Path:
     return path
 
 
-def load_checkpoint(path) -> SurrogateMLP:
+def load_checkpoint(path) -> MemberNet:
     """A member from a torch checkpoint (a Lightning ``.ckpt`` or format 1's files) read with
     ``torch.load(weights_only=True)``: tensors and plain data only, never objects."""
     path = Path(path)
@@ -135,10 +135,10 @@ def _read_npz(path: Path) -> dict:
                              f"({type(exc).__name__}: {_first_line(exc)})") from None
 
 
-_INIT_ARGS = set(inspect.signature(SurrogateMLP.__init__).parameters) - {"self"}
+_INIT_ARGS = set(HPARAM_DEFAULTS)
 
 
-def _build(hparams, state: dict, path: Path) -> SurrogateMLP:
+def _build(hparams, state: dict, path: Path) -> MemberNet:
     """A member built from its hyperparameters, with ``state`` loaded (names and shapes checked)."""
     if not isinstance(hparams, dict):
         raise ModelFileError(f"{path}: hyperparameters must be a mapping, got {type(hparams).__name__}")
@@ -150,7 +150,7 @@ def _build(hparams, state: dict, path: Path) -> SurrogateMLP:
     if bad:
         raise ModelFileError(f"{path}: the state dict holds non-tensor entries {bad[:5]}")
     try:
-        member = SurrogateMLP(**hp)
+        member = MemberNet(**hp)
         ckpt = {"state_dict": dict(state)}
         member.on_load_checkpoint(ckpt)  # fills what older versions did not have
         own = member.state_dict()

@@ -60,6 +60,36 @@ def test_saved_folder_is_arrays_and_json_and_round_trips(folder):
                                   a.branch_curves(DESIGNS, n=16)["flying"]["tp_nm"])
 
 
+def test_a_loaded_surrogate_is_plain_pytorch_and_saves_the_same_folder(folder, tmp_path):
+    """Reference: the trained members' own folder.  Loading builds MemberNet members (no
+    Lightning: a script that only predicts does not import it; checked in a fresh
+    interpreter) with SurrogateMLP's hyperparameters and state-dict names, so saving the
+    loaded surrogate again writes the same weights and hyperparameters."""
+    import inspect
+    import subprocess
+    import sys
+
+    from surrogate.networks import HPARAM_DEFAULTS, MemberNet
+
+    sig = inspect.signature(SurrogateMLP.__init__).parameters
+    assert {k: p.default for k, p in sig.items() if k != "self"} == HPARAM_DEFAULTS
+    b = Surrogate.load(folder)
+    assert all(type(m) is MemberNet for m in b.members)
+    again = b.save(tmp_path / "again")
+    first, second = (json.loads((f / METADATA_FILE).read_text()) for f in (folder, again))
+    assert first["members"] == second["members"]
+    for name in ("member_0.npz", "member_1.npz"):
+        with np.load(folder / name) as za, np.load(again / name) as zb:
+            assert sorted(za.files) == sorted(zb.files)
+            for k in za.files:
+                np.testing.assert_array_equal(za[k], zb[k])
+    code = (f"import sys; from surrogate import Surrogate; s = Surrogate.load({str(folder)!r}); "
+            "s.boundaries({'lube_nm': [1.0], 'steepness': [1.0]}); print('lightning' in sys.modules)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip() == "False"
+
+
 def test_a_pickled_weights_file_is_refused_and_never_run(folder, tmp_path):
     marker = tmp_path / "pwned"
     blob = pickle.dumps({"net.0.weight": Payload(marker)})
