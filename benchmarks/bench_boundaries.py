@@ -79,6 +79,13 @@ def main():
             found = Counter(how(m) for m, k, i in zip(pts["message"], pts["branch_kind"], pts["point_index"])
                             if k == kind and (kind == "contact_down" or i == 1))
             print(f"      found by: {dict(found)}")
+            msg = {int(i): m for i, m, k, j in zip(pts["design_id"], pts["message"], pts["branch_kind"],
+                                                   pts["point_index"])
+                   if k == kind and (kind == "contact_down" or j == 1)}
+            for k in keys:  # every design off the trace by more than the sweep's precision
+                if k in got and abs(got[k][0] - ref[k][0]) > 1e-2:
+                    print(f"      design {k[0]}: TP {got[k][0]:.3f} nm, traced {ref[k][0]:.3f} nm "
+                          f"({msg.get(k[0], '')})")
         sec = np.array([r["seconds"] for r in recs])
         sol = np.array([r["solves"] for r in recs])
         print(f"2. boundaries mode: {sec.mean():.1f} s and {sol.mean():.1f} solves per design "
