@@ -389,7 +389,11 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
 def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarray) -> dict:
     """The state a user gets at a TP (:meth:`Surrogate.stable_state`: flying up to the onset,
     then in contact) against the solver's stable state there, at every held-out stable
-    point that is that state (flying below the design's onset, contact above it)."""
+    point that is that state (flying below the design's onset, contact above it).  Also
+    the error on the points where the predicted branch is the solver's
+    (``..._same_branch``), and how far from the design's onset in TP the farthest point
+    on the other branch lies (``stable_state_other_branch_max_tp_from_onset_nm``: an onset
+    predicted that far off puts the state between the two on the other branch)."""
     cols, lm = dm.columns, dm.landmark_columns
     onset = dict(zip(lm["design_id"].tolist(), lm["onset_tp_nm"].tolist()))
     on = np.array([onset.get(int(i), np.nan) for i in cols["design_id"][m]])
@@ -401,9 +405,14 @@ def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarra
     st = sur.stable_state({c: cols[c][m][sel] for c in sur.design_parameters}, tp[sel])
     err = np.abs(st["min_spacing_nm"] - cols["min_spacing_nm"][m][sel])
     same = st["branch"] == contact[sel].astype(int)
+    far = np.abs(tp[sel] - on[sel])[~same & np.isfinite(on[sel])]
     return {"stable_state_points": int(sel.sum()), "stable_state_branch_agreement": float(same.mean()),
             "stable_state_mae_min_spacing_nm": float(np.nanmean(err)),
             "stable_state_max_abs_error_min_spacing_nm": float(np.nanmax(err)),
+            "stable_state_mae_min_spacing_nm_same_branch": float(np.nanmean(err[same])) if same.any() else np.nan,
+            "stable_state_max_abs_error_min_spacing_nm_same_branch":
+                float(np.nanmax(err[same])) if same.any() else np.nan,
+            "stable_state_other_branch_max_tp_from_onset_nm": float(far.max()) if len(far) else 0.0,
             "stable_state_missing": int(np.isnan(err).sum())}
 
 

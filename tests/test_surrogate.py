@@ -295,6 +295,37 @@ def test_stable_state_follows_flying_then_contact(parabola):
     assert r["stable"].all()
 
 
+def test_stable_state_metrics_separate_the_branch_from_the_error_on_it():
+    """Reference: hand-set states.  One design with its onset at TP = 10: the solver's
+    stable states at TP 5 and 9.95 (flying) and 12 (contact); the predictions are 0.01 nm
+    off on the right branch, and at 9.95 on the contact branch (an onset predicted below
+    9.95): the error on the right branch is 0.01 nm, the other branch's point 0.05 nm from
+    the onset, the mean over all three (0.01 + 2.4 + 0.01) / 3."""
+    from types import SimpleNamespace
+
+    from surrogate.training import _stable_state_errors
+
+    tp = np.array([5.0, 9.95, 12.0])
+    cols = {"design_id": np.zeros(3, int), "lube_nm": np.ones(3), "tp_nm": tp, "stable": np.ones(3, bool),
+            "branch_contact": np.array([0.0, 0.0, 1.0]), "min_spacing_nm": np.array([5.0, 3.0, 0.5])}
+    dm = SimpleNamespace(columns=cols, landmark_columns={"design_id": np.array([0]), "onset_tp_nm": np.array([10.0])})
+
+    class Fixed:
+        design_parameters = ("lube_nm",)
+
+        def stable_state(self, designs, tp_nm):
+            assert np.array_equal(tp_nm, tp)
+            return {"min_spacing_nm": np.array([5.01, 0.6, 0.51]), "branch": np.array([0, 1, 1])}
+
+    r = _stable_state_errors(Fixed(), dm, np.ones(3, bool))
+    assert r["stable_state_points"] == 3 and r["stable_state_branch_agreement"] == pytest.approx(2 / 3)
+    assert r["stable_state_mae_min_spacing_nm"] == pytest.approx((0.01 + 2.4 + 0.01) / 3)
+    assert r["stable_state_max_abs_error_min_spacing_nm"] == pytest.approx(2.4)
+    assert r["stable_state_mae_min_spacing_nm_same_branch"] == pytest.approx(0.01)
+    assert r["stable_state_max_abs_error_min_spacing_nm_same_branch"] == pytest.approx(0.01)
+    assert r["stable_state_other_branch_max_tp_from_onset_nm"] == pytest.approx(0.05)
+
+
 def test_boundaries_on_the_analytic_branches(parabola):
     """Reference: ParabolaEnsemble: onset at the fold s = 1/2 (TP = 40 lube, d* = 6), end
     where the contact logit changes sign, s = 0.1 (TP = 9, d* = -1.1); the members share
