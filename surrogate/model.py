@@ -32,14 +32,7 @@ import torch
 import torch.nn.functional as F
 
 from surrogate.columns import BRANCH_INPUTS, DEFAULT_TARGETS
-from surrogate.networks import (  # noqa: F401  (re-exported: the names model users know)
-    ACTIVATIONS,
-    HPARAM_DEFAULTS,
-    MemberBase,
-    MemberNet,
-    StackedEnsemble,
-    mlp,
-)
+from surrogate.networks import ACTIVATIONS, MemberBase, StackedEnsemble, mlp  # noqa: F401  (all but MemberBase: re-exported)
 
 
 class SurrogateMLP(MemberBase, L.LightningModule):
@@ -64,6 +57,7 @@ class SurrogateMLP(MemberBase, L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self._build(self.hparams)
+        self._landmark_data: dict = {}  # the DataModule's landmark table per split (setup)
 
     def setup(self, stage: str) -> None:
         """Take the DataModule's normalization (always when fitting; otherwise only if the

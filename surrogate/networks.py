@@ -43,7 +43,7 @@ def mlp(n_in: int, n_out: int, hidden: int, layers: int, activation: str) -> nn.
 
 
 # a member's hyperparameters and their defaults (SurrogateMLP's constructor has the same
-# arguments, which LightningCLI reads from its signature; tests/test_surrogate.py checks they agree)
+# arguments, which LightningCLI reads from its signature; tests/test_model_files.py checks they agree)
 HPARAM_DEFAULTS = {"inputs": BRANCH_INPUTS, "targets": DEFAULT_TARGETS, "hidden": 64, "layers": 3,
                    "activation": "silu", "lr": 3e-3, "weight_decay": 1e-6, "stability_weight": 0.3,
                    "target_weights": None, "scheduler": "cosine", "landmark_hidden": 32, "landmark_layers": 2,
@@ -93,7 +93,6 @@ class MemberBase:
             self.register_buffer(name, torch.ones(n))
         self.l_poly_degree = 0  # the polynomial baseline of the landmarks (none: a zero constant)
         self.register_buffer("l_poly", torch.zeros(1, n_l))
-        self._landmark_data: dict = {}
         if normalization is not None:
             self.set_normalization(normalization)
 
