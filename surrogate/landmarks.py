@@ -175,7 +175,16 @@ def _pin_spec(at, knots, which, stationary, boundary):
 # at the ends is local, and the width keeps TP(s) monotone at the top, where the raw curve
 # can miss the end value by ~1 nm.
 _END_PIN_WIDTH = 0.1
-PINS = {0: [_pin_spec(FLYING_KNOTS[1], FLYING_KNOTS, "onset", True, True),
+# The onset pin likewise acts within this distance of the fold only: the network rounds the
+# fold's peak off (its TP there is 0.1-0.4 nm below the head's onset on femto-small's test
+# designs) while the branch below is not off by as much, and a bump reaching down to TP = 0
+# carried that peak correction onto the whole stable flying branch (chosen on the
+# validation designs: the stable state's d* error 0.033 -> 0.031 nm on femto-small's,
+# 0.144 -> 0.119 on the six-parameter set's; 0.10 is a little better still there but
+# moves the six-parameter fold of the mean curve from 0.060 to 0.074 nm off the onset)
+_ONSET_PIN_WIDTH = 0.15
+PINS = {0: [_pin_spec(FLYING_KNOTS[1], (FLYING_KNOTS[1] - _ONSET_PIN_WIDTH, FLYING_KNOTS[1],
+                                        FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
          1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
              _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
@@ -206,8 +215,9 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
     landmark's position TP and d* take the head's values; at a boundary the stability logit
     is 0 (P(stable) = 1/2), and at the onset dTP/ds = 0 (so the fold is there too).  The
     corrections are smooth bumps (:func:`_bump`) that vanish, with zero slope, at the
-    neighbouring knots of the pin (a boundary's: the branch's landmark positions, where the
-    other pins sit; an end's: ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
+    neighbouring knots of the pin (the onset's: ``_ONSET_PIN_WIDTH`` either side; the end's:
+    the contact branch's landmark positions, where the other pins sit; a sweep end's:
+    ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
     curves away from the landmarks are the network's.  A pin whose landmark the head does
     not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
     designs had it), is skipped.
