@@ -412,12 +412,13 @@ def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
     assert fly["tp_nm"][0, 200] == pytest.approx(40.5, abs=1e-4) and fly["min_spacing_nm"][0, 200] == pytest.approx(6.2)
     assert fly["tp_nm"][0].argmax() == 200
     # s = 0.025, inside the start pin's stretch (w = 0.1): its bump (1 - (0.025 / w)^2)^2 of
-    # -0.5, the onset's (1 - 0.95^2)^2 of (6.2 - 6), on the network's d* 9.8
+    # -0.5 on the network's d* 9.8 (the onset pin acts within 0.15 of s = 1/2 only)
     w = 0.1
-    assert fly["min_spacing_nm"][0, 10] == pytest.approx(9.8 - 0.5 * (1 - (0.025 / w) ** 2) ** 2
-                                                         + 0.2 * (1 - 0.95**2) ** 2, abs=1e-5)
-    # s = 1/4: the onset's bump alone, 9/16 of 0.2 on d* = 8
-    assert fly["min_spacing_nm"][0, 100] == pytest.approx(8 + 0.2 * 9 / 16, abs=1e-5)
+    assert fly["min_spacing_nm"][0, 10] == pytest.approx(9.8 - 0.5 * (1 - (0.025 / w) ** 2) ** 2, abs=1e-5)
+    # s = 1/4: beyond both pins, the network's d* = 8; s = 0.4: the onset's bump
+    # (1 - (0.1 / 0.15)^2)^2 of (6.2 - 6) on the network's 6.8
+    assert fly["min_spacing_nm"][0, 100] == pytest.approx(8.0, abs=1e-5)
+    assert fly["min_spacing_nm"][0, 160] == pytest.approx(6.8 + 0.2 * (1 - (0.1 / 0.15) ** 2) ** 2, abs=1e-5)
     assert con["tp_nm"][0, -1] == pytest.approx(45.0, abs=1e-4) and con["min_spacing_nm"][0, -1] == pytest.approx(-1.9)
     assert con["tp_nm"][0, 20] == pytest.approx(9.3, abs=1e-4) and con["p_stable"][0, 20] == pytest.approx(0.5)
     assert sur.boundaries(design)["onset_tp_nm"][0] == pytest.approx(40.5, abs=1e-5)
