@@ -149,7 +149,9 @@ def main(argv=None) -> int:
     act = sub.add_parser("active", help="active learning of the instability boundaries")
     act.add_argument("--space", default="datasets/femto-small.yaml", help="design space (YAML/JSON)")
     act.add_argument("--out", default="runs/active")
-    act.add_argument("--initial", type=int, default=8, help="designs of the initial (Sobol) sample")
+    act.add_argument("--initial", type=int, default=8,
+                     help="designs of the initial (Sobol) sample (default 8; in six parameters start from 48 or more: "
+                          "with fewer the fit is linear and its disagreement sits at the corners, docs/screening.md)")
     act.add_argument("--rounds", type=int, default=4)
     act.add_argument("--batch", type=int, default=4, help="new designs per round")
     act.add_argument("--candidates", type=int, default=2048, help="candidate designs scored per round")
