@@ -150,8 +150,8 @@ def main(argv=None) -> int:
     act.add_argument("--space", default="datasets/femto-small.yaml", help="design space (YAML/JSON)")
     act.add_argument("--out", default="runs/active")
     act.add_argument("--initial", type=int, default=8,
-                     help="designs of the initial (Sobol) sample (default 8; in six parameters start from 48 or more: "
-                          "with fewer the fit is linear and its disagreement sits at the corners, docs/screening.md)")
+                     help="designs of the initial (Sobol) sample (default 8; in six parameters start from 64: below "
+                          "that the rule did worse than Sobol, its fit too coarse, docs/screening.md)")
     act.add_argument("--rounds", type=int, default=4)
     act.add_argument("--batch", type=int, default=4, help="new designs per round")
     act.add_argument("--candidates", type=int, default=2048, help="candidate designs scored per round")
