@@ -25,9 +25,14 @@ import torch
 # in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
 # of the TP range, e.g. the fly height with the heater off; top: the contact state at the
 # top of the range), to which the branch curves are pinned
+# top of the range), to which the branch curves are pinned; and the fold's own law: near
+# the onset the stable flying state has d* - d*_A = c sqrt(TP_A - TP) (a regular fold),
+# c = ``onset_fold_coef`` (nm^1/2), fitted per design to the traced points within
+# FOLD_LAW_BAND of the onset's TP (:func:`fold_coefficient`)
 LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
-             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm")
-LANDMARK_LOG = (True, False, True, False, False, False, False, False)
+             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm", "onset_fold_coef")
+LANDMARK_LOG = (True, False, True, False, False, False, False, False, False)
+FOLD_LAW_BAND = 0.05
 # the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
 # polynomial baseline alone (a quadratic in the log design misses the shipped designs'
 # start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
@@ -56,7 +61,9 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
     ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
     of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
     the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
-    ``branch_frac`` 1).  NaN where a design has none."""
+    ``branch_frac`` 1), and the fold law's coefficient (:func:`fold_coefficient`, from the
+    stable flying points within :data:`FOLD_LAW_BAND` of the onset's TP, at least 3).  NaN
+    where a design has none."""
     ids = np.unique(pts["design_id"])
     first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
     out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
@@ -75,7 +82,24 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
                 k = r[pick(pts["branch_frac"][r])]
                 tp[j], ds[j] = pts["tp_nm"][k], pts["min_spacing_nm"][k]
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    coef = np.full(len(ids), np.nan)
+    for j, i in enumerate(ids):
+        ta, da = out["onset_tp_nm"][j], out["onset_min_spacing_nm"][j]
+        if not np.isfinite(ta):
+            continue
+        r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == "flying") & pts["stable"].astype(bool)
+                           & (pts["tp_nm"] < ta) & (pts["tp_nm"] >= (1 - FOLD_LAW_BAND) * ta))
+        if len(r) >= 3:
+            coef[j] = fold_coefficient(pts["tp_nm"][r], pts["min_spacing_nm"][r], ta, da)
+    out["onset_fold_coef"] = coef
     return out
+
+
+def fold_coefficient(tp, ds, onset_tp: float, onset_ds: float) -> float:
+    """Least-squares c of d* - d*_A = c sqrt(TP_A - TP) over stable flying states (TP < TP_A)
+    near a fold at (TP_A, d*_A)."""
+    u = np.sqrt(np.maximum(onset_tp - np.asarray(tp, float), 0.0))
+    return float(u @ (np.asarray(ds, float) - onset_ds) / (u @ u)) if u @ u > 0 else float("nan")
 
 
 def design_features(names, d):
@@ -163,9 +187,11 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
 _H = 0.01  # half-step of the central difference for dTP/ds at the fold
 
 
-def _pin_spec(at, knots, which, stationary, boundary):
-    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm."""
+def _pin_spec(at, knots, which, stationary, boundary, fold_law=False):
+    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm (and,
+    ``fold_law``, the fold's coefficient ``onset_fold_coef``)."""
     return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
+            "fold_law": LANDMARKS.index("onset_fold_coef") if fold_law else None,
             "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
                         "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
             "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
@@ -183,8 +209,12 @@ _END_PIN_WIDTH = 0.1
 # 0.144 -> 0.119 on the six-parameter set's; 0.10 is a little better still there but
 # moves the six-parameter fold of the mean curve from 0.060 to 0.074 nm off the onset)
 _ONSET_PIN_WIDTH = 0.15
+# The fold law acts within this distance of the fold (the network rounds the peak of TP(s)
+# off, so just below the onset its state lies too far from the fold; chosen on femto-small's
+# validation designs: 0.04 / 0.05 / 0.08 gave stable-state errors 0.0226 / 0.0219 / 0.0238 nm)
+_FOLD_LAW_HALF_WIDTH = 0.05
 PINS = {0: [_pin_spec(FLYING_KNOTS[1], (FLYING_KNOTS[1] - _ONSET_PIN_WIDTH, FLYING_KNOTS[1],
-                                        FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True),
+                                        FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True, fold_law=True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
          1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
              _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
@@ -221,6 +251,11 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
     curves away from the landmarks are the network's.  A pin whose landmark the head does
     not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
     designs had it), is skipped.
+    The onset pin also imposes the fold law (its ``fold_law`` landmark c, where the head has
+    it and c > 0): with b = d*'(1/2) and a = -TP''(1/2) / 2 of the corrected curve (central
+    differences at the probes), TP gets -(b^2 / c^2 - a) (s - 1/2)^2 (1 - y^2)^2, y = (s -
+    1/2) / ``_FOLD_LAW_HALF_WIDTH``: the value and slope at the fold stay, the curvature
+    becomes b^2 / c^2, so d* - d*_A = c sqrt(TP_A - TP) near it.
     (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
     d* at a given TP worse -- it slides the curve along itself.)"""
     m = s.shape[1]
@@ -236,10 +271,31 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
         has = torch.isfinite(lmk[..., pin["targets"]["tp_nm"]])[..., None]  # (K, U, 1): NaN = no such landmark
         if pin["boundary"]:
             logit_out -= torch.where(has, logit_at[..., None] * w, 0.0)
+        shift, slope = {}, None
         for t, j in pin["targets"].items():
             i = targets.index(t)
-            out[..., i] += torch.where(has, (lmk[..., j] - probe[:, :, 0, i])[..., None] * w, 0.0)
+            shift[t] = lmk[..., j] - probe[:, :, 0, i]  # (K, U)
+            out[..., i] += torch.where(has, shift[t][..., None] * w, 0.0)
             if pin["stationary"] and t == "tp_nm":
                 slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
                 out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
+        if pin.get("fold_law") is not None and pin["fold_law"] < lmk.shape[-1] and slope is not None:
+            _fold_law(out, s, probe, pin, shift, slope, lmk[..., pin["fold_law"]], has[..., 0], targets)
     return out, logit_out
+
+
+def _fold_law(out, s, probe, pin, shift, slope, c, has, targets) -> None:
+    """The fold law of :func:`pin_curves`, in place on ``out``: probe (K, U, 3, T) is the
+    network at the fold and H either side, ``shift`` and ``slope`` the pin's corrections
+    there, c (K, U) the head's coefficient."""
+    ti, di = targets.index("tp_nm"), targets.index("min_spacing_nm")
+    wp, vp = _bump(torch.tensor(pin["probe"], dtype=s.dtype), pin["knots"], pin["s"])  # (3,)
+    tp = probe[..., ti] + shift["tp_nm"][..., None] * wp - slope[..., None] * vp  # the corrected curve (K, U, 3)
+    ds = probe[..., di] + shift["min_spacing_nm"][..., None] * wp
+    a = -(tp[..., 2] - 2 * tp[..., 0] + tp[..., 1]) / (2 * _H**2)
+    b = (ds[..., 2] - ds[..., 1]) / (2 * _H)
+    ok = has & torch.isfinite(c) & (c > 0)
+    gap = torch.where(ok, (b / torch.where(ok, c, 1.0)) ** 2 - a, 0.0)
+    y = (s - pin["s"]) / _FOLD_LAW_HALF_WIDTH
+    u = torch.where(y.abs() < 1, (s - pin["s"]) ** 2 * (1 - y**2) ** 2, torch.zeros_like(y))  # (U, M)
+    out[..., ti] -= gap[..., None] * u

@@ -424,6 +424,62 @@ def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
     assert sur.boundaries(design)["onset_tp_nm"][0] == pytest.approx(40.5, abs=1e-5)
 
 
+class PinnedFoldLaw(PinnedEnds):
+    """PinnedEnds with the fold law's coefficient ``c`` (NaN: none)."""
+
+    def __init__(self, c):
+        super().__init__()
+        self.c = c
+
+    def landmarks(self, d):
+        b = super().landmarks(d)
+        return torch.cat([b, torch.full_like(b[..., :1], self.c)], -1)
+
+
+def test_the_fold_law_sets_the_curvature_at_the_fold():
+    """Reference: PinnedFoldLaw in closed form.  With the fold law's c the flying curve keeps
+    its fold (TP 40.5 and d* 6.2 at s = 1/2, the maximum of TP there) and its slope
+    d*'(1/2) = -8, and its curvature there becomes -TP''(1/2) / 2 = 8^2 / c^2, so d* - 6.2 =
+    c sqrt(40.5 - TP) near the fold; farther than 0.05 from it (and without a c) the curve is
+    PinnedEnds'."""
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    n = 20001  # s step 5e-5
+    meta = {"fixed_parameters": {}}
+    plain = Surrogate(PinnedFoldLaw(math.nan), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta).branch_curves(design, n=n)
+    ref = Surrogate(PinnedEnds(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta).branch_curves(design, n=n)
+    np.testing.assert_array_equal(plain["flying"]["tp_nm"], ref["flying"]["tp_nm"])
+    for c in (0.4, 0.6):
+        sur = Surrogate(PinnedFoldLaw(c), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
+        fly = sur.branch_curves(design, n=n)["flying"]
+        tp, ds, i, h = fly["tp_nm"][0].astype(float), fly["min_spacing_nm"][0].astype(float), n // 2, 20  # h: 1e-3 in s
+        assert tp[i] == pytest.approx(40.5, abs=1e-4) and ds[i] == pytest.approx(6.2, abs=1e-5)
+        assert tp.max() <= tp[i] + 1e-5  # (float32: the neighbours of the peak round to it)
+        step = 1.0 / (n - 1)
+        assert (ds[i + h] - ds[i - h]) / (2 * h * step) == pytest.approx(-8.0, rel=1e-3)
+        curv = -(tp[i + h] - 2 * tp[i] + tp[i - h]) / (2 * (h * step) ** 2)
+        assert curv == pytest.approx(64 / c**2, rel=2e-2)  # (float32 differences of 2e-4 nm)
+        j = i - 2 * h  # s = 0.498: d* from the fold law (the window's (1 - y^2)^2 is 0.997 there)
+        assert ds[j] - 6.2 == pytest.approx(c * math.sqrt(40.5 - tp[j]), rel=1e-2)
+        far = np.abs(np.linspace(0, 1, n) - 0.5) >= 0.05
+        np.testing.assert_allclose(fly["tp_nm"][0][far], ref["flying"]["tp_nm"][0][far], atol=1e-4)
+
+
+def test_a_landmark_table_fits_the_fold_law():
+    """Reference: states placed on d* = 6 + 0.5 sqrt(30 - TP) near an onset at TP 30, d* 6
+    (and farther ones that must not count): the table's coefficient is 0.5."""
+    from surrogate.landmarks import FOLD_LAW_BAND, landmark_table
+
+    tp = np.array([0.0, 20.0, 28.6, 29.0, 29.5, 29.9])
+    pts = {"design_id": np.zeros(6, int), "lube_nm": np.ones(6), "branch_kind": np.array(["flying"] * 6),
+           "stable": np.ones(6, bool), "tp_nm": tp, "min_spacing_nm": 6 + 0.5 * np.sqrt(30 - tp) + (tp < 28.5) * 1.0,
+           "branch_frac": tp / 60}
+    bounds = {"design_id": np.array([0]), "branch_kind": np.array(["flying"]), "stable_before": np.array([True]),
+              "stable_after": np.array([False]), "tp_nm": np.array([30.0]), "min_spacing_nm": np.array([6.0])}
+    assert (1 - FOLD_LAW_BAND) * 30 < 28.6
+    t = landmark_table(pts, bounds, ["lube_nm"])
+    assert t["onset_fold_coef"][0] == pytest.approx(0.5, rel=1e-12)
+
+
 def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
     """A curve whose start misses the TP range's low end (here pinned at TP 0.6) still gives
     the flying state at TP = 0, just before s = 0 (the network continued: TP ~ 160 s + 0.6,
