@@ -4,7 +4,8 @@ how the branch curves are pinned to them.
 A design's landmarks are its stability boundaries (the onset: the flying branch's fold;
 the end: where the contact branch, followed down in TP, loses stability) and the sweep's
 two ends (start: the flying state at the low end of the TP range; top: the contact state
-at its top), each as TP and d*.  This module holds all that is said about them: their
+at its top), each as TP and d*, and the fold law's coefficient c (d* - d*_A = c sqrt(TP_A -
+TP) near the onset: :func:`fold_coefficient`).  This module holds all that is said about them: their
 names, which are fitted in log and which get a learned residual (:data:`LANDMARKS`,
 :data:`LANDMARK_LOG`, :data:`LANDMARK_RESIDUAL`), where they sit along the branch
 coordinate (:data:`FLYING_KNOTS`, :data:`CONTACT_KNOTS`), the table of them read from a
