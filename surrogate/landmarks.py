@@ -34,6 +34,8 @@ LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacin
              "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm", "onset_fold_coef")
 LANDMARK_LOG = (True, False, True, False, False, False, False, False, False)
 FOLD_LAW_BAND = 0.05
+# the law is applied only where the head's baseline fits c to this fraction of its mean (rms)
+FOLD_LAW_MAX_RESIDUAL = 0.05
 # the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
 # polynomial baseline alone (a quadratic in the log design misses the shipped designs'
 # start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are

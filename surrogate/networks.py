@@ -20,6 +20,7 @@ from torch import nn
 
 from surrogate.columns import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS
 from surrogate.landmarks import (
+    FOLD_LAW_MAX_RESIDUAL,
     LANDMARK_LOG,
     LANDMARK_RESIDUAL,
     LANDMARKS,
@@ -130,10 +131,22 @@ class MemberBase:
         :func:`surrogate.landmarks.landmark_baseline`) to the training designs' normalized
         log design ``dn`` (D, n_design) and normalized landmarks ``ln`` (D, n_landmarks), in
         closed form; it is kept in ``hparams.normalization`` (the checkpoint's and the saved
-        surrogate's) with the statistics."""
+        surrogate's) with the statistics.  The fold law's coefficient is kept only where the
+        baseline fits it to within :data:`~surrogate.landmarks.FOLD_LAW_MAX_RESIDUAL` of its
+        mean (rms, on these designs): otherwise the head gives NaN and the law is not applied
+        (femto-small: 2 %; the six-parameter set: 31 %, where the law moved the unstable states
+        just past the fold off)."""
         base = landmark_baseline(np.asarray(dn, np.float64), np.asarray(ln, np.float64),
                                  self.hparams.get("landmark_degree", 2))
-        self.set_normalization({**self.hparams["normalization"], **base})
+        norm = {**self.hparams["normalization"], **base}
+        if "onset_fold_coef" in self.landmark_names:
+            j = self.landmark_names.index("onset_fold_coef")
+            rel = base["l_res"][j] * norm["l_std"][j] / max(abs(norm["l_mean"][j]), 1e-12)
+            if not rel <= FOLD_LAW_MAX_RESIDUAL:
+                present = list(norm.get("l_present", [True] * len(self.landmark_names)))
+                present[j] = False
+                norm["l_present"] = present
+        self.set_normalization(norm)
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -1,5 +1,7 @@
 """The LightningDataModule over a dataset: design-level splits and normalization."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -150,3 +152,26 @@ def test_default_inputs_are_the_parameters_the_dataset_varies(small_dataset, tmp
     assert dm.inputs == model_inputs(["lube_nm", "steepness", "sigma_nm"])
     dm.setup("fit")  # and it trains (sigma constant in these rows: normalized to 0)
     assert dm.normalization["design_inputs"] == ["lube_nm", "steepness", "sigma_nm"]
+
+
+def test_the_fold_law_is_kept_only_where_its_coefficient_is_fitted_well():
+    """Reference: the shipped femto-small data, whose fold coefficient the quadratic baseline
+    fits to ~2 % of its mean on the training designs (kept), and the same with 30 % noise added
+    to it (dropped: the head gives NaN for it, so the law is not applied)."""
+    import torch
+
+    from surrogate.landmarks import LANDMARKS
+    from surrogate.model import SurrogateMLP
+
+    dm = EquilibriumDataModule(str(Path(__file__).resolve().parents[1] / "datasets" / "femto-small"))
+    dm.setup("fit")
+    dn, ln = dm.train_landmarks
+    j = LANDMARKS.index("onset_fold_coef")
+    for noise, kept in ((0.0, True), (0.3, False)):
+        lnj = np.array(ln, dtype=float)
+        scale = abs(dm.normalization["l_mean"][j]) / dm.normalization["l_std"][j]  # 100 % of c, normalized
+        lnj[:, j] += noise * scale * np.random.default_rng(0).standard_normal(len(lnj))
+        m = SurrogateMLP(inputs=dm.inputs, targets=dm.targets, normalization=dm.normalization, hidden=8, layers=1)
+        m.fit_landmark_baseline(dn, lnj)
+        c = m.landmarks_physical(torch.tensor([[1.0, 1.0]]))[0, j]
+        assert bool(m.l_present[j]) is kept and bool(torch.isfinite(c)) is kept
