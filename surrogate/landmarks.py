@@ -25,7 +25,6 @@ import torch
 # boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
 # in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
 # of the TP range, e.g. the fly height with the heater off; top: the contact state at the
-# top of the range), to which the branch curves are pinned
 # top of the range), to which the branch curves are pinned; and the fold's own law: near
 # the onset the stable flying state has d* - d*_A = c sqrt(TP_A - TP) (a regular fold),
 # c = ``onset_fold_coef`` (nm^1/2), fitted per design to the traced points within
@@ -192,7 +191,10 @@ _H = 0.01  # half-step of the central difference for dTP/ds at the fold
 
 def _pin_spec(at, knots, which, stationary, boundary, fold_law=False):
     """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm (and,
-    ``fold_law``, the fold's coefficient ``onset_fold_coef``)."""
+    ``fold_law``, the fold's coefficient ``onset_fold_coef``: a stationary pin's, the law
+    uses its slope correction)."""
+    if fold_law and not stationary:
+        raise ValueError("the fold law needs a stationary pin (the fold)")
     return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
             "fold_law": LANDMARKS.index("onset_fold_coef") if fold_law else None,
             "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
@@ -282,7 +284,7 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
             if pin["stationary"] and t == "tp_nm":
                 slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
                 out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
-        if pin.get("fold_law") is not None and pin["fold_law"] < lmk.shape[-1] and slope is not None:
+        if pin["fold_law"] is not None and pin["fold_law"] < lmk.shape[-1]:  # (the onset pin: stationary)
             _fold_law(out, s, probe, pin, shift, slope, lmk[..., pin["fold_law"]], has[..., 0], targets)
     return out, logit_out
 
