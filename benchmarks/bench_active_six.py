@@ -5,20 +5,20 @@ designs, against the number of solves.
     python benchmarks/bench_active_six.py                 # the d* screen: docs/active/six.(json|png)
     python benchmarks/bench_active_six.py --screen tp     # a TP* screen: docs/active/six-tp.(json|png)
 
-Pool-based, on the shipped six-parameter data (no solver runs, a minute on one core):
+Pool-based, on the shipped six-parameter data (no solver runs, ~15 s on one core):
 the pool is ``datasets/femto-six-boundaries`` (256 designs, Sobol seed 2, each one
 boundaries-only solve), the test set per seed is a seeded random quarter of it (64, left
 out of the pool) plus all 64 designs of ``datasets/femto-six`` (an independent Sobol
 sample, seed 3, onsets from full traces): 128 held-out designs.  Three samplers choose
 which pool designs to "solve" (reveal), from the same first 32 of the pool in its Sobol
-order, 16 per round, up to 128:
+order, 16 per round, up to 160 (``--max-solves``):
 
 * *sobol*: the next designs of the pool in its Sobol order (a prefix of a scrambled Sobol
   sequence is itself a low-discrepancy sample);
 * *variance*: the candidates where the ensemble disagrees most about the onset TP (its
   std; :mod:`surrogate.active`'s rule without a threshold, aimed at the worst-case error);
 * *straddle*: the largest ``1.96 sigma - |mu - T|`` of the lowest stable d* (the onset's;
-  Bryan et al. 2005; :mod:`surrogate.active`'s rule with ``threshold_nm``) for the screen's
+  Bryan et al. 2005, the rule :mod:`surrogate.active` takes over TP, here at a threshold) for the screen's
   own question, "does the design fly stably down to d* = T?" (``python -m surrogate screen
   --threshold-nm T``); aimed at the misclassification rate at T.  With ``--screen tp`` the
   question is "is the design still flying stably at TP = T?" (a heater-power budget) and the
@@ -36,7 +36,7 @@ flying branch is still stable at 50 nm (3 of the pool's 256) is "solved" like an
 (its solve says so) but gives the fit no onset; such held-out designs are left out of the
 d* screen (their lowest stable d* lies beyond the TP range).
 
-Writes ``docs/active/six.json`` and ``docs/active/six.png``.
+Writes ``docs/active/six.json`` and ``.png`` (``six-tp.*`` with ``--screen tp``).
 """
 
 from __future__ import annotations
@@ -137,6 +137,8 @@ def evaluate(model: PolyEnsemble, x: np.ndarray, onset: np.ndarray, screen: dict
 
 
 def run_seed(seed: int, a) -> dict:
+    from surrogate.screen import spread_selection
+
     ids, x, onset = onset_table(a.pool)
     _, x_ind, onset_ind = onset_table(a.independent)
     test = np.sort(np.random.default_rng(seed).choice(len(ids), size=len(ids) // 4, replace=False))
@@ -156,8 +158,6 @@ def run_seed(seed: int, a) -> dict:
                 pick = rest[: a.batch]
             else:
                 mu, sigma = model.predict(x[rest])
-                from surrogate.screen import spread_selection
-
                 pick = rest[spread_selection(x[rest], score(sampler, mu, sigma, a.threshold, screen["column"]),
                                                    a.batch)]
             chosen += [int(i) for i in pick]
