@@ -4,7 +4,8 @@ Data flow: slider geometry (``slider``) -> grid (``grid``) -> spacing -> air bea
 (``slip``, ``reynolds``) and interfacial pressures (``interface``, ``quadrature``) -> one
 setup as one object, owning its discretization (``case``) -> equilibrium and stiffness
 (``equilibrium``) -> sweeps through folds (``continuation``, on the generic engine
-``arclength``), boundaries solved for directly (``folds``) -> boundary curves and stability
+``arclength``), boundaries solved for directly (``folds``, on the generic engine
+``singular``) -> boundary curves and stability
 diagrams (``diagram``) -> the published study (``study``)
 and design spaces (``dataset``).
 """

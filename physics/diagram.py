@@ -72,6 +72,13 @@ def _on_branch(which: str, eq) -> bool:
     return eq.min_spacing_nm > 0 if which == "onset" else eq.min_spacing_nm < 0
 
 
+def _extrapolate(a, b, f):
+    """b + f (b - a): two solver states (pressures and attitude together) or arrays."""
+    if isinstance(b, SolverState):
+        return SolverState(b.p + f * (b.p - a.p), b.v + f * (b.v - a.v), b.shape)
+    return b + f * (b - a)
+
+
 def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0),
                       settings: FoldSettings | None = None, max_halvings: int = 3,
                       progress=None, parameter: str = "", locate=None) -> BoundaryCurve:
@@ -118,14 +125,11 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
         # secant predictor from the last two points: the whole state (pressures, attitude,
         # TP) extrapolated linearly in mu (moving TP alone at a fixed attitude would push
         # the protrusion into the adhesion's steep range)
-        st = r_prev.equilibrium.state
-        p, v = st.p, st.v
+        guess = r_prev.equilibrium.state
         if len(points) >= 2:
             (mu_a, ra), (mu_b, _) = points[-2], points[-1]
-            f = (target - mu_b) / (mu_b - mu_a)
-            sa = ra.equilibrium.state
-            p, v = p + f * (p - sa.p), v + f * (v - sa.v)
-        r = locate(case_at(target), SolverState(p, v, st.shape), settings)
+            guess = _extrapolate(ra.equilibrium.state, guess, (target - mu_b) / (mu_b - mu_a))
+        r = locate(case_at(target), guess, settings)
         if r.converged and _on_branch(which, r.equilibrium):
             if not (lo <= r.tp_nm <= hi):
                 curve.status = "left the TP range"

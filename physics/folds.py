@@ -1,35 +1,24 @@
-"""Stability boundaries located directly: the onset (a fold) and the end (a fold, or a
-symmetric branch point: :func:`locate_end`) (issue 16).
+"""Stability boundaries of the slider located directly: the onset (a fold) and the end (a
+fold, or a symmetric branch point: :func:`locate_end`) (issue 16).
 
 The onset of instability of a TFC slider is the fold of its flying branch in the
 protrusion TP: there the attitude Jacobian of the force balance with the pressure
 eliminated, S_qq = dG/dq (the 3 x 3 Schur complement the Newton solver and the stiffness
-use), is singular and the branch turns back.  Instead of walking along the branch and
-bisecting det K, :func:`locate_fold` solves for the fold point itself with the minimally
-augmented system (Govaerts; as in MatCont and BifurcationKit.jl)
+use), is singular and the branch turns back.  :func:`locate_fold` solves for the fold point
+itself with the minimally augmented system of :mod:`physics.singular` (Newton on (p, q,
+TP) with sigma of the bordered S_qq), through this module's :class:`SliderProblem`: the
+reduced residual G + G_P dp0 and Jacobian [S_qq, S_tp] with the pressure correction dp0
+and sensitivities of one sparse factorization per iteration, in the solver's scaled units
+(1 = 10 nm), and the derivative of S_qq phi along each of the four free directions (q, TP),
+with the pressure moving along its sensitivity, as a finite difference of the Jacobians
+(one residual/Jacobian evaluation per direction, no factorization: the perturbed Schur
+complement reuses the point's own LU to first order).  A step is the pressure and
+attitude moved together (dp = dp0 + Z dz), shortened by the Newton solver's step limit.
 
-    R(p, q, TP) = 0,   G(p, q, TP) = 0,   sigma(p, q, TP) = 0,
-
-where sigma is the scalar of the bordered system [[S_qq, b], [c^T, 0]] [phi; sigma] =
-[0; 1] (with the transposed system giving psi).  sigma vanishes exactly where S_qq is
-singular, and its gradient is -psi^T (dS_qq) phi: the derivative of S_qq along each of
-the four free directions (q, TP), with the pressure moving along its sensitivity, is a
-finite difference of the Jacobians (one residual/Jacobian evaluation per direction, no
-factorization: the perturbed Schur complement reuses the point's own LU to first order).
-Newton on (p, q, TP) then takes one sparse factorization per iteration and converges
-quadratically to a regular fold.
-
-The bordering vectors follow the fold's mode: c is the branch tangent S_qq^-1 S_tp (the
-direction that becomes the null vector at the fold) and b one inverse iteration from it,
-recomputed at every iteration.  The smallest singular vector of S_qq, or updating b, c to
-psi, phi (an inverse iteration that drifts to the softest mode), can pick the roll mode
-of a symmetric slider instead and lead Newton to another singular point.  Far from the
-fold (a start 1-2 nm below it in TP) the linearized sigma overshoots, and a step past the
-fold leaves the branch; a trust region on the step with rejection
-(:class:`FoldSettings`, in the solver's scaled units, 1 = 10 nm) makes those starts
-converge too, on femto-public and on the same slider with a 5 degree skew (asymmetric),
-from 0.1 to 2 nm below.  Converged means a full Newton step below ``FoldSettings.tol``: the
-force balance holds and S_qq is singular to Newton's precision.
+The trust region with rejection (:class:`~physics.singular.FoldSettings`) makes starts 1-2
+nm below the fold converge, on femto-public and on the same slider with a 5 degree skew
+(asymmetric), from 0.1 to 2 nm below.  Converged means a full Newton step below
+``FoldSettings.tol``: the force balance holds and S_qq is singular to Newton's precision.
 """
 
 from __future__ import annotations
@@ -41,7 +30,6 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .equilibrium import (
-    N_VARS,
     NM,
     Equilibrium,
     NewtonResult,
@@ -52,38 +40,9 @@ from .equilibrium import (
     force_balance,
     sensitivity,
 )
+from .singular import FoldSettings, solve_singular
 
-
-@dataclass(frozen=True)
-class FoldSettings:
-    """Newton on the augmented system: stop when the scaled step (1 = 10 nm) is below
-    ``tol`` after at most ``max_iter`` iterations.  The step is capped (scaled, max norm):
-    at a fold from ``radius`` (0.02 = 0.2 nm), doubling after each iteration whose full
-    Newton step came out less than half the one before (converging), up to ``max_radius``;
-    when the full step grows (diverging) the iterate is dropped: back to the previous one,
-    along its own step with the cap / 2.5 (down to ``radius`` / 16).  At a symmetric branch
-    point from ``branch_radius``, doubling the same way up to ``branch_max_radius`` and back
-    to ``branch_radius`` when the full step grows, without going back: far from it the full
-    step stays large and grows slowly for many iterations, which a rejection or a shrinking
-    cap would take for divergence.  Tuned on
-    femto-public (folds and branch point) and on it with a 5 degree skew (folds).
-    ``fd_step`` is the finite-difference step of the Jacobians (scaled)."""
-
-    tol: float = 1e-10
-    max_iter: int = 30
-    radius: float = 0.02
-    fd_step: float = 1e-6
-    max_radius: float = 0.2
-    branch_radius: float = 0.05
-    branch_max_radius: float = 0.4
-
-    def __post_init__(self):
-        for name in ("tol", "radius", "fd_step", "max_radius", "branch_radius", "branch_max_radius"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+__all__ = ["FoldResult", "FoldSettings", "SliderProblem", "locate_end", "locate_fold", "mirror_symmetric"]
 
 
 @dataclass
@@ -109,7 +68,7 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
     """The fold of the equilibrium branch through ``start`` (a state near it, on the branch
     or off it: an equilibrium 1-2 nm below the onset in TP, a neighbour's fold), with TP
     free, on ``case`` (a :class:`physics.Case`).  See the module docstring."""
-    return _augmented_newton(case, _start_state(case, start), settings or FoldSettings(), symmetric=False)
+    return _solve(case, _start_state(case, start), settings or FoldSettings(), symmetric=False)
 
 
 def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
@@ -128,7 +87,7 @@ def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | 
     settings = settings or FoldSettings()
     state = _start_state(case, start)
     sym = abs(state.v[2]) < 1e-3 * 1e-6 and mirror_symmetric(case.model)
-    return _augmented_newton(case, state, settings, symmetric=sym)
+    return _solve(case, state, settings, symmetric=sym)
 
 
 def mirror_symmetric(model, rtol: float = 1e-9) -> bool:
@@ -157,111 +116,86 @@ def _start_state(case, start) -> SolverState:
     return state
 
 
-def _augmented_newton(case, state: SolverState, settings: FoldSettings, symmetric: bool) -> FoldResult:
-    """Newton on the minimally augmented system from ``state`` (checked by
-    :func:`_start_state`): the fold (all of q free, bordering from the branch tangent) or,
-    ``symmetric``, the branch point in the symmetric subspace (roll 0, bordering with the
-    roll direction)."""
+
+
+class _SliderLinearization:
+    """The slider at (p, v): one sparse factorization of the pressure Jacobian, the pressure
+    correction dp0 and sensitivities Z, the reduced residual g = G + G_P dp0 and Jacobian S
+    (scaled), and d(S_qq phi)/dz_k by finite differences (see the module docstring)."""
+
+    def __init__(self, problem: SliderProblem, p, v):
+        model = problem.model
+        self.problem, self.p, self.v = problem, p, v
+        self.ev = ev = model.evaluate(p, v)
+        self.bal = bal = force_balance(model, ev, p, v, problem.conditions, problem.forces)
+        try:
+            self.lu = lu = spla.splu(ev.R_P, permc_spec="COLAMD")
+        except RuntimeError as exc:
+            raise RuntimeError(f"singular pressure Jacobian: {exc}") from None
+        self.nr = NewtonResult(p, v, True, 0, 0, "", lu, ev, bal)
+        G_v, P_v = sensitivity(self.nr)  # the Schur complement and pressure sensitivities, SI
+        scale = problem.scale
+        self.S, self.Zv = G_v * scale, P_v * scale  # scaled: [S_qq, S_tp] (3, 4)
+        self.dp0 = lu.solve(-ev.R)  # the pressure correction
+        self.g = bal.G + bal.G_P @ self.dp0
+        self._base = None  # (phi, S_qq phi at the point) for dSqq_phi
+
+    def dSqq_phi(self, phi, k):
+        problem, model, scale, eps = self.problem, self.problem.model, self.problem.scale, self.problem.eps
+        ev, bal, lu = self.ev, self.bal, self.lu
+        if self._base is None or self._base[0] is not phi:
+            u0 = lu.solve((ev.R_v[:, :3] * scale[:3]) @ phi)
+            self._base = (phi, (bal.G_v[:, :3] * scale[:3]) @ phi - bal.G_P @ u0)
+        vk = self.v.copy()
+        vk[k] += eps * scale[k]
+        pk = self.p + eps * self.Zv[:, k]
+        evk = model.evaluate(pk, vk)
+        balk = force_balance(model, evk, pk, vk, problem.conditions, problem.forces)
+        u = lu.solve((evk.R_v[:, :3] * scale[:3]) @ phi)
+        u -= lu.solve((evk.R_P - ev.R_P) @ u)  # (R_P + dR_P)^-1 to first order
+        return ((balk.G_v[:, :3] * scale[:3]) @ phi - balk.G_P @ u - self._base[1]) / eps
+
+
+class SliderProblem:
+    """The slider's equilibrium in (p, q, TP) as a :class:`physics.singular.SingularProblem`:
+    states are (p, v) pairs, z = v in the solver's scaled units, q = (h_te, pitch, roll)."""
+
+    n = 3
+
+    def __init__(self, case, fd_step: float):
+        self.model, self.conditions, self.forces = case.model, case.conditions, case.interface_forces
+        self.scale = _var_scale(self.model)
+        self.eps = fd_step
+
+    def linearize(self, state):
+        return _SliderLinearization(self, *state)
+
+    def step(self, state, lin, dz):
+        p, v = state
+        dp = lin.dp0 + lin.Zv @ dz
+        dv = dz * self.scale
+        alpha = _step_limit(self.model, self.model.full_pressure(p)[self.model.interior], dp, v, dv)
+        return (p + alpha * dp, v + alpha * dv), alpha
+
+    def param(self, state):
+        return state[1][3] / NM
+
+
+def _solve(case, state: SolverState, settings: FoldSettings, symmetric: bool) -> FoldResult:
+    """The fold or, ``symmetric``, the branch point in the symmetric subspace (roll 0),
+    from ``state`` (checked by :func:`_start_state`), as a :class:`FoldResult`."""
     model, cond, forces = case.model, case.conditions, case.interface_forces
-    kind = "branch point (symmetric)" if symmetric else "fold"
-    free = np.array([0, 1, 3]) if symmetric else np.arange(N_VARS)  # unknowns among v
-    rows = np.array([0, 1]) if symmetric else np.arange(3)  # balances solved
-    scale = _var_scale(model)
-    eps = settings.fd_step
-    p, v = state.p.copy(), state.v.copy()
+    v = state.v.copy()
     if symmetric:
         v[2] = 0.0
-    history = []
-    message = f"no convergence in {settings.max_iter} iterations"
-    # the trust region (FoldSettings): at a fold a step past it leaves the branch (no
-    # equilibrium there) and Newton may not come back, so the cap starts small and a
-    # diverging step is taken back
-    radius = prev_radius = settings.branch_radius if symmetric else settings.radius
-    max_radius = settings.branch_max_radius if symmetric else settings.max_radius
-    prev = None  # the previous iterate and its full step: (p, v, dp0, Zv, dz, step)
-    it = 0
-    for it in range(1, settings.max_iter + 1):
-        ev = model.evaluate(p, v)
-        bal = force_balance(model, ev, p, v, cond, forces)
-        try:
-            lu = spla.splu(ev.R_P, permc_spec="COLAMD")
-        except RuntimeError as exc:
-            message = f"singular pressure Jacobian: {exc}"
-            break
-        nr = NewtonResult(p, v, True, it, it, "", lu, ev, bal)
-        G_v, P_v = sensitivity(nr)  # the Schur complement and pressure sensitivities, SI
-        S, Zv = G_v * scale, P_v * scale  # scaled: the reduced Jacobian [S_qq, S_tp] (3, 4)
-        dp0 = lu.solve(-ev.R)  # the pressure correction
-        Rv = ev.R_v * scale
-        Sqq = S[:, :3]
-        try:
-            if symmetric:  # the roll mode
-                b = c = np.array([0.0, 0.0, 1.0])
-            else:
-                # the fold's mode: the branch tangent (it becomes the null vector at the
-                # fold), and one inverse iteration for the left vector
-                c = np.linalg.solve(Sqq, S[:, 3])
-                c /= np.linalg.norm(c)
-                b = np.linalg.solve(Sqq.T, c)
-                b /= np.linalg.norm(b)
-            M = np.block([[Sqq, b[:, None]], [c[None, :], np.zeros((1, 1))]])
-            unit = np.array([0.0, 0.0, 0.0, 1.0])
-            sol = np.linalg.solve(M, unit)
-            phi, sigma = sol[:3], sol[3]
-            psi = np.linalg.solve(M.T, unit)[:3]
-        except np.linalg.LinAlgError:
-            message = f"singular bordered system (the start is not near a regular {kind})"
-            break
-        # d sigma / d z_k = -psi^T (d S_qq / d z_k) phi along (pressure sensitivity, e_k)
-        u0 = lu.solve(Rv[:, :3] @ phi)
-        s_phi = (bal.G_v[:, :3] * scale[:3]) @ phi - bal.G_P @ u0
-        grad = np.zeros(N_VARS)
-        for k in free:
-            vk = v.copy()
-            vk[k] += eps * scale[k]
-            pk = p + eps * Zv[:, k]
-            evk = model.evaluate(pk, vk)
-            balk = force_balance(model, evk, pk, vk, cond, forces)
-            u = lu.solve((evk.R_v[:, :3] * scale[:3]) @ phi)
-            u -= lu.solve((evk.R_P - ev.R_P) @ u)  # (R_P + dR_P)^-1 to first order
-            grad[k] = -psi @ ((balk.G_v[:, :3] * scale[:3]) @ phi - balk.G_P @ u - s_phi) / eps
-        dz = np.zeros(N_VARS)
-        try:
-            A = np.vstack([S[np.ix_(rows, free)], grad[free]])
-            rhs = np.append((-bal.G - bal.G_P @ dp0)[rows], -sigma)
-            dz[free] = np.linalg.solve(A, rhs)
-        except np.linalg.LinAlgError:
-            message = f"singular augmented system (a degenerate {kind}, e.g. a cusp)"
-            break
-        if not np.all(np.isfinite(dz)):
-            message = "non-finite Newton step"
-            break
-        step = float(np.abs(dz).max())
-        if prev is not None and step > prev[-1]:  # diverging: the full Newton step grew
-            if symmetric:
-                radius = settings.branch_radius  # back to the first cap, no lower
-            elif prev_radius > settings.radius / 16:
-                # back to the previous iterate, along its own step with a smaller cap (its
-                # evaluation is reused: no extra cost)
-                p, v, dp0, Zv, dz, step = prev
-                radius = prev_radius = prev_radius / 2.5
-        elif prev is not None and step < 0.5 * prev[-1]:
-            radius = min(2 * radius, max_radius)  # converging
-        full = (p, v, dp0, Zv, dz.copy(), step)
-        prev_radius = radius
-        if step > radius:  # trust region: far from the point the linearized sigma overshoots
-            dz = dz * (radius / step)
-        dp = dp0 + Zv @ dz
-        dv = dz * scale
-        alpha = _step_limit(model, model.full_pressure(p)[model.interior], dp, v, dv)
-        prev = full
-        p, v = p + alpha * dp, v + alpha * dv
-        history.append((float(v[3] / NM), float(sigma), step))
-        if alpha == 1.0 and step < settings.tol:  # (the stiffness from the last factorization, < tol away)
-            done = f"converged: {kind}"
-            nr = NewtonResult(p, v, True, it, it, done, lu, ev, bal, nr.sens)
-            eq = build_equilibrium(model, cond, nr, float(v[3] / NM), forces)
-            return FoldResult(True, float(v[3] / NM), eq, it, it, done, history, kind)
-    nr = NewtonResult(p, v, False, it, it, message)
-    return FoldResult(False, math.nan, build_equilibrium(model, cond, nr, float(v[3] / NM), forces), it, it,
-                      message, history, kind)
+    r = solve_singular(SliderProblem(case, settings.fd_step), (state.p.copy(), v), settings,
+                       mode=2 if symmetric else None)
+    p, v = r.state
+    if r.converged:  # the stiffness from the last factorization, < tol away
+        lin = r.lin
+        nr = NewtonResult(p, v, True, r.iterations, r.iterations, r.message, lin.lu, lin.ev, lin.bal, lin.nr.sens)
+        eq = build_equilibrium(model, cond, nr, float(v[3] / NM), forces)
+        return FoldResult(True, float(v[3] / NM), eq, r.iterations, r.iterations, r.message, r.history, r.kind)
+    nr = NewtonResult(p, v, False, r.iterations, r.iterations, r.message)
+    return FoldResult(False, math.nan, build_equilibrium(model, cond, nr, float(v[3] / NM), forces),
+                      r.iterations, r.iterations, r.message, r.history, r.kind)

@@ -4,6 +4,8 @@ nothing with the production discretization except the model's equations."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
@@ -221,3 +223,68 @@ def roll_mode_problem(k=1.0, h0=10.0, A=2.0, C=0.01, kappa0=1.0, beta=27.0):
                          [kr, -(kappa0 - beta / d**3) - 3 * r**2, -kr]])
 
     return AlgebraicProblem(G, G_u, spacing=lambda u: u[0] - u[2])
+
+
+# ---------------------------------------------------------------------------------------
+# closed-form problems for the singular-point engine (physics.singular)
+
+
+class AlgebraicSingular:
+    """g(z) = 0 with z = (q_1..q_n, t) as a :class:`physics.singular.SingularProblem`:
+    states are arrays z, a step is taken whole, the Jacobian is exact (``jac``: n x (n+1))
+    and d(g_q phi)/dz_k its central difference (step 1e-6: its O(1e-12) error perturbs
+    Newton's matrix only, not the equations, so the converged point is exact).
+    ``spacing``: the d* that the diagram's continuation asks of a point."""
+
+    def __init__(self, n, g, jac, spacing=lambda z: 1.0):
+        self.n, self.g, self.jac, self.spacing = n, g, jac, spacing
+
+    def linearize(self, z):
+        n, jac = self.n, self.jac
+
+        def dSqq_phi(phi, k, h=1e-6):
+            e = np.zeros(n + 1)
+            e[k] = h
+            return (jac(z + e)[:, :n] - jac(z - e)[:, :n]) @ phi / (2 * h)
+
+        return SimpleNamespace(g=self.g(z), S=jac(z), dSqq_phi=dSqq_phi)
+
+    def step(self, z, lin, dz):
+        return z + dz, 1.0
+
+    def param(self, z):
+        return float(z[-1])
+
+
+def mixed(problem: AlgebraicSingular, Q, M) -> AlgebraicSingular:
+    """The same equilibria in other unknowns and equations: q = Q y, M g(Q y, t) = 0 (Q, M
+    invertible), so a fold's null vector is not along an axis.  Its singular points are the
+    original ones at y = Q^-1 q."""
+    n = problem.n
+    T = np.eye(n + 1)
+    T[:n, :n] = Q
+
+    def g(y):
+        return M @ problem.g(T @ y)
+
+    def jac(y):
+        return M @ problem.jac(T @ y) @ T
+
+    return AlgebraicSingular(n, g, jac, lambda y: problem.spacing(T @ y))
+
+
+def roll_mode_singular(k=1.0, h0=10.0, A=2.0, C=0.01, kappa0=1.0, beta=27.0) -> AlgebraicSingular:
+    """:func:`roll_mode_problem` (z, roll r, p) for the singular-point engine: its branch
+    r = 0 has folds where p'(d) = 0 (d = z - p; :func:`spring_adhesion_problem`) and a
+    pitchfork where the roll stiffness kappa0 - beta/d^3 vanishes, d_r = (beta/kappa0)^(1/3)."""
+    prob = roll_mode_problem(k, h0, A, C, kappa0, beta)
+    return AlgebraicSingular(2, prob.G, lambda z: prob.G_u(z), lambda z: z[0] - z[2])
+
+
+def cusp_singular(lam: float) -> AlgebraicSingular:
+    """The cusp's normal form g(x, t; lam) = t + lam x - x^3 (t plays TP, lam the second
+    parameter): for lam > 0 two folds, at x = +-sqrt(lam/3), t = -+(2 lam/3) sqrt(lam/3),
+    which meet at the cusp lam = 0 and vanish for lam < 0 (where the instability
+    disappears).  Spacing x + 2 (positive near the cusp: a flying onset)."""
+    return AlgebraicSingular(1, lambda z: np.array([z[1] + lam * z[0] - z[0] ** 3]),
+                             lambda z: np.array([[lam - 3 * z[0] ** 2, 1.0]]), lambda z: z[0] + 2.0)
