@@ -107,7 +107,7 @@ def _cmd_diagram(args) -> int:
     fixed = space.fixed
     fixed.update(parse_design_values(args.set))
     diagram = stability_diagram(space, name, np.linspace(lo, hi, args.points), fixed, progress=True,
-                                workers=args.workers)
+                                workers=args.workers, method=args.method)
     paths = write_diagram(diagram, args.out)
     for which in ("onset", "end"):
         c = diagram[which]
@@ -198,6 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("--nx", type=int, default=None, help="grid nodes along the length (default 81 or the space's)")
     dg.add_argument("--ny", type=int, default=None, help="grid nodes across the width (default 61 or the space's)")
     dg.add_argument("--workers", type=int, default=2, help="processes: the two boundaries in parallel (1: serial)")
+    dg.add_argument("--method", choices=("natural", "arclength"), default="natural",
+                    help="natural: the boundaries solved at each value (a turn in the parameter reads as an end); "
+                         "arclength: pseudo-arclength in (parameter, TP), which locates a turn (a cusp), at 2-4x "
+                         "the cost")
     dg.add_argument("--out", default="diagrams", help="output folder")
     dg.set_defaults(func=_cmd_diagram)
     cv = sub.add_parser("convert", help="convert a slider between the JSON and the CML Air (rail.dat/run.dat) forms")

@@ -12,9 +12,13 @@ linearly).  This is natural-parameter continuation of the augmented system: it f
 boundary as long as the boundary is a graph over mu.  A step that does not converge is
 halved (up to ``max_halvings`` times); a boundary that still cannot be continued has
 *ended* there (a cusp, where the instability disappears, or a turn in mu), and one whose
-TP leaves the design space's range is reported so.  A turn in mu would need
-pseudo-arclength continuation of the augmented system in (mu, TP); none of the femto
-diagrams has one.
+TP leaves the design space's range is reported so.  ``method="arclength"`` follows the
+augmented system by pseudo-arclength in (mu, TP) instead
+(:func:`physics.singular.continue_singular`), which passes turns in mu and locates them
+(a cusp: the boundary meets the branch's other fold), at 2-4x the cost (two
+factorizations per Newton iteration: the derivative in mu is a difference); none of the
+femto diagrams has a turn, and there both methods give the same curves (to 1e-8 nm where
+they share a value of mu).
 
 :func:`stability_diagram` locates both boundaries of the first design by the
 continuation's own search (``Case.trace(..., boundaries_only=True)``), continues both
@@ -41,6 +45,7 @@ import numpy as np
 from .equilibrium import SolverState
 from .files import atomic_write_text, save_figure
 from .folds import FoldSettings, locate_end, locate_fold
+from .singular import continue_singular
 
 BOUNDARIES = ("onset", "end")
 
@@ -81,7 +86,7 @@ def _extrapolate(a, b, f):
 
 def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0),
                       settings: FoldSettings | None = None, max_halvings: int = 3,
-                      progress=None, parameter: str = "", locate=None) -> BoundaryCurve:
+                      progress=None, parameter: str = "", locate=None, method: str = "natural") -> BoundaryCurve:
     """Follow the onset (``which="onset"``) or the end (``"end"``) over ``mu_values``
     (increasing or decreasing, the first one ``start``'s).  ``case_at(mu)`` is the
     :class:`physics.Case` at mu; ``start`` the singular point's equilibrium there (e.g. a
@@ -90,9 +95,17 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
     spacing.  ``progress``: called with (mu, tp_nm) after each point; ``parameter``: mu's
     name, for the record; ``locate``: the singular-point solver (case, start, settings) ->
     :class:`~physics.folds.FoldResult` (default :func:`~physics.folds.locate_fold` for the
-    onset, :func:`~physics.folds.locate_end` for the end)."""
+    onset, :func:`~physics.folds.locate_end` for the end).
+
+    ``method="arclength"``: pseudo-arclength continuation of the augmented system in (mu,
+    TP) instead (:func:`_continue_arclength`; the slider's cases only): the points are
+    where its steps land, at least ``len(mu_values)`` of them over the range, and a turn
+    in mu (a cusp, where the boundary meets the branch's other fold) is located and
+    reported instead of read as the boundary's end."""
     if which not in BOUNDARIES:
         raise ValueError(f"which must be one of {BOUNDARIES}, got {which!r}")
+    if method not in ("natural", "arclength"):
+        raise ValueError(f"method must be 'natural' or 'arclength', got {method!r}")
     mu_values = [float(m) for m in mu_values]
     if len(mu_values) < 2:
         raise ValueError(f"mu_values needs at least 2 values, got {len(mu_values)}")
@@ -105,6 +118,8 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
         curve.status, curve.message = "ended", f"no {which} at the first value: {r0.message}"
         return curve
     points = [(mu_values[0], r0)]
+    if method == "arclength":
+        return _continue_arclength(case_at, curve, mu_values, r0, tp_range, settings or FoldSettings(), progress, t0)
 
     def record(mu, r):
         curve.mu.append(mu)
@@ -152,6 +167,42 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
                              "where the instability disappears) or turns back in mu")
             break
         target = 0.5 * (mu_prev + target)
+    curve.seconds = time.perf_counter() - t0
+    return curve
+
+
+def _continue_arclength(case_at, curve: BoundaryCurve, mu_values, r0, tp_range, settings: FoldSettings, progress,
+                        t0: float) -> BoundaryCurve:
+    """``continue_boundary(method="arclength")`` from the located ``r0``: the slider's
+    augmented system followed by :func:`physics.singular.continue_singular` in mu scaled by
+    the range (so a step of 1 / (len(mu_values) - 1) moves mu by at most that fraction of
+    it), each point's equilibrium from one augmented Newton iteration at it."""
+    from .folds import SliderProblem, _solve
+
+    mu0, mu_end = mu_values[0], mu_values[-1]
+    symmetric = r0.kind == "branch point (symmetric)"
+    shape = r0.equilibrium.state.shape
+    span = abs(mu_end - mu0)
+    ds = 1.0 / (len(mu_values) - 1)
+    st = r0.equilibrium.state
+    c = continue_singular(lambda mu: SliderProblem(case_at(mu), settings.fd_step), (st.p.copy(), st.v.copy()), mu0,
+                          mu_end, ds=ds, mode=2 if symmetric else None, settings=settings, mu_scale=span,
+                          ds_max=ds, t_range=tuple(tp_range), stop_at_turn=True)
+    for pt in c.points:
+        r = r0 if pt.iterations == 0 else _solve(case_at(pt.mu), SolverState(*pt.state, shape), settings, symmetric)
+        if not (r.converged and _on_branch(curve.boundary, r.equilibrium) and tp_range[0] <= r.tp_nm <= tp_range[1]):
+            break
+        curve.mu.append(pt.mu)
+        curve.tp_nm.append(r.tp_nm)
+        curve.min_spacing_nm.append(r.equilibrium.min_spacing_nm)
+        curve.kind.append(r.kind)
+        curve.iterations.append(pt.iterations)
+        if progress is not None:
+            progress(pt.mu, r.tp_nm)
+    status = {"complete": "complete", "left the range": "left the TP range"}.get(c.status, "ended")
+    curve.status, curve.message = status, c.message
+    if c.status == "left the range" and "t = " in c.message:
+        curve.message = f"the {curve.boundary} leaves TP {list(tp_range)} nm ({c.message})"
     curve.seconds = time.perf_counter() - t0
     return curve
 
@@ -220,7 +271,7 @@ class _Cases:
         return self.cases[mu]
 
 
-def _curve_job(space, parameter, design, which, values, start, tp_range, progress=False) -> dict:
+def _curve_job(space, parameter, design, which, values, start, tp_range, progress=False, method="natural") -> dict:
     """One boundary curve (runs in a worker: its progress bar on a line of its own)."""
     bar = None
     if progress:
@@ -229,25 +280,27 @@ def _curve_job(space, parameter, design, which, values, start, tp_range, progres
         bar = tqdm(total=len(values), desc=f"{which:>5s} vs {parameter}", unit="point",
                    position=BOUNDARIES.index(which))
     curve = continue_boundary(_Cases(space, parameter, design), which, values, start, tp_range,
-                              progress=None if bar is None else (lambda mu, tp: bar.update(1)), parameter=parameter)
+                              progress=None if bar is None else (lambda mu, tp: bar.update(1)), parameter=parameter,
+                              method=method)
     if bar is not None:
         bar.close()
     return curve.as_dict()
 
 
 def stability_diagram(space, parameter: str, values, design: dict | None = None, progress: bool = False,
-                      workers: int = 1) -> dict:
+                      workers: int = 1, method: str = "natural") -> dict:
     """Both boundaries of ``design`` (a dict of fixed design parameters; missing ones take
     the slider's / Table 1's values) followed over ``values`` of ``parameter`` in the
     design space ``space`` (:class:`physics.dataset.DesignSpace`: slider, grid, TP range),
-    the two curves in parallel with ``workers`` > 1.  Returns {"parameter", "values",
+    the two curves in parallel with ``workers`` > 1, by ``method`` (:func:`continue_boundary`'s).
+    Returns {"parameter", "values", "method",
     "design", "tp_range", "grid", "slider", "onset", "end" (curve dicts), "seconds"}."""
     t0 = time.perf_counter()
     design = dict(design or {})
     design.pop(parameter, None)
     values = [float(v) for v in values]
     tp_range = tuple(float(v) for v in space.parameters["tp_nm"])
-    out = {"parameter": parameter, "values": values, "design": design, "tp_range": list(tp_range),
+    out = {"parameter": parameter, "values": values, "method": method, "design": design, "tp_range": list(tp_range),
            "grid": dict(space.grid), "slider": space.slider}
     first = _Cases(space, parameter, design)(values[0]).trace(tp_range, boundaries_only=True)
     starts = {"onset": first.onset, "end": first.end}
@@ -258,7 +311,8 @@ def stability_diagram(space, parameter: str, values, design: dict | None = None,
                                        message=f"no {which} in TP {list(tp_range)} nm at {parameter} = "
                                                f"{values[0]:g}").as_dict()
         else:
-            jobs.append((space, parameter, design, which, values, starts[which].point.state, tp_range, progress))
+            jobs.append((space, parameter, design, which, values, starts[which].point.state, tp_range, progress,
+                         method))
     if workers > 1 and len(jobs) > 1:
         from .jobs import run_parallel
 

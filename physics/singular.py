@@ -150,31 +150,13 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
         except RuntimeError as exc:
             message = str(exc)
             break
-        S = lin.S
-        Sqq = S[:, :n]
         try:
-            if symmetric:
-                b = c = np.eye(n)[mode]
-            else:
-                try:
-                    c = np.linalg.solve(Sqq, S[:, n])
-                    c /= np.linalg.norm(c)
-                    b = np.linalg.solve(Sqq.T, c)
-                    b /= np.linalg.norm(b)
-                except np.linalg.LinAlgError:  # exactly at a singular point: its null vectors
-                    u_, _, vt = np.linalg.svd(Sqq)
-                    b, c = u_[:, -1], vt[-1]
-            M = np.block([[Sqq, b[:, None]], [c[None, :], np.zeros((1, 1))]])
-            unit = np.eye(n + 1)[n]
-            sol = np.linalg.solve(M, unit)
-            phi, sigma = sol[:n], sol[n]
-            psi = np.linalg.solve(M.T, unit)[:n]
+            sigma, phi, psi, _ = _bordered(lin, n, mode)
         except np.linalg.LinAlgError:
             message = f"singular bordered system (the start is not near a regular {kind})"
             break
-        grad = np.zeros(n + 1)
-        for k in free:
-            grad[k] = -psi @ lin.dSqq_phi(phi, int(k))
+        S = lin.S
+        grad = _sigma_grad(lin, phi, psi, free, n)
         dz = np.zeros(n + 1)
         try:
             A = np.vstack([S[np.ix_(rows, free)], grad[free]])
@@ -206,3 +188,220 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
         if alpha == 1.0 and step < settings.tol:
             return SingularPoint(True, state, lin, it, f"converged: {kind}", history, kind)
     return SingularPoint(False, state, lin, it, message, history, kind)
+
+
+def _bordering(lin, n: int, mode: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The bordering vectors (b, c) at ``lin`` (see the module docstring)."""
+    if mode is not None:
+        b = c = np.eye(n)[mode]
+        return b, c
+    Sqq = lin.S[:, :n]
+    try:
+        c = np.linalg.solve(Sqq, lin.S[:, n])
+        c /= np.linalg.norm(c)
+        b = np.linalg.solve(Sqq.T, c)
+        b /= np.linalg.norm(b)
+    except np.linalg.LinAlgError:  # exactly at a singular point: its null vectors
+        u_, _, vt = np.linalg.svd(Sqq)
+        b, c = u_[:, -1], vt[-1]
+    return b, c
+
+
+def _bordered(lin, n: int, mode: int | None, bc=None):
+    """sigma, phi, psi of the bordered g_q at ``lin`` and the bordering (b, c) used (``bc``
+    given: those).  Raises LinAlgError where the bordered matrix is singular."""
+    b, c = _bordering(lin, n, mode) if bc is None else bc
+    M = np.block([[lin.S[:, :n], b[:, None]], [c[None, :], np.zeros((1, 1))]])
+    unit = np.eye(n + 1)[n]
+    sol = np.linalg.solve(M, unit)
+    return sol[n], sol[:n], np.linalg.solve(M.T, unit)[:n], (b, c)
+
+
+def _sigma_grad(lin, phi, psi, free, n: int) -> np.ndarray:
+    """d sigma / dz_k = -psi^T (d g_q / dz_k) phi for the ``free`` k (0 elsewhere)."""
+    grad = np.zeros(n + 1)
+    for k in free:
+        grad[k] = -psi @ lin.dSqq_phi(phi, int(k))
+    return grad
+
+
+@dataclass
+class CurvePoint:
+    """A singular point on a curve of :func:`continue_singular`: the second parameter
+    ``mu``, the ``state``, its parameter ``t`` and the corrector's ``iterations``."""
+
+    mu: float
+    state: Any
+    t: float
+    iterations: int
+
+
+@dataclass
+class SingularCurve:
+    """A singular point followed in a second parameter by :func:`continue_singular`:
+    ``points`` in the order found; ``status`` "complete" (reached ``mu_end``), "left the
+    range" (t left ``t_range``, or mu went back past its start after a turn), "turned"
+    (``stop_at_turn``: at the first turn), "ended" (no
+    step could be continued, down to the smallest step: a degenerate point) or "max points";
+    ``turns``: (mu, t) where the curve turns back in mu (d mu / ds changes sign: a cusp
+    of the boundary in (mu, t), where the fold meets another fold, or a fold of the
+    boundary curve itself); ``linearizations``: the cost (two per corrector iteration:
+    at mu and mu + h)."""
+
+    kind: str
+    points: list = field(default_factory=list)
+    status: str = "complete"
+    message: str = ""
+    turns: list = field(default_factory=list)
+    linearizations: int = 0
+
+
+def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 0.05, mode: int | None = None,
+                      settings: FoldSettings | None = None, mu_scale: float = 1.0, h: float = 1e-6,
+                      ds_min: float | None = None, ds_max: float | None = None, t_range=None,
+                      max_points: int = 400, max_iter: int = 8, stop_at_turn: bool = False) -> SingularCurve:
+    """Pseudo-arclength continuation of a singular point -- the fold or (``mode``) the
+    symmetric branch point -- in a second parameter mu, from ``state`` (that point of
+    ``problem_at(mu0)``, e.g. :func:`solve_singular`'s) toward ``mu_end``.
+
+    Unknowns w = (z, mu / ``mu_scale``) (z without q_mode in the symmetric subspace),
+    equations g = 0 and sigma = 0 with the bordering fixed within each linearization, and
+    the arclength condition tau . (w - w_k) = ds along the tangent tau at the last point
+    w_k (the null vector of the augmented Jacobian, oriented like the one before; the
+    first toward ``mu_end``).  The derivatives in mu are finite differences: the problem
+    linearized at mu + h * ``mu_scale`` at the same state (for the slider: another
+    factorization; its g includes the pressure's response to mu), at every iteration: a
+    column kept from the first iteration failed near the cusp, where it is what keeps the
+    system regular.  Because mu is an
+    unknown, the curve is followed through turns in mu: where the boundary has a cusp (the
+    fold meets the branch's other fold and both disappear) it passes on to that other fold,
+    and the turn is reported (``SingularCurve.turns``).  Step control: ``ds`` grows by
+    1.5 (to ``ds_max``, 8 ds) after a corrector that converged in at most 3 iterations and
+    halves after one that failed (to ``ds_min``, ds / 64: then the curve has "ended").  The
+    last point is solved at ``mu_end`` itself (:func:`solve_singular` from the point just
+    past it).  Corrector convergence: a step below ``settings.tol`` within ``max_iter``.
+    ``stop_at_turn``: stop at the first turn (status "turned"; e.g. a stability diagram's
+    onset, which is no longer an onset past its cusp)."""
+    settings = settings or FoldSettings()
+    n = problem_at(mu0).n
+    if mode is not None and not (isinstance(mode, int) and 0 <= mode < n):
+        raise ValueError(f"mode must be an index of q in [0, {n}), got {mode!r}")
+    for name, v in (("ds", ds), ("mu_scale", mu_scale), ("h", h)):
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    if not (math.isfinite(mu0) and math.isfinite(mu_end)) or mu0 == mu_end:
+        raise ValueError(f"mu0 and mu_end must be finite and differ, got {mu0!r}, {mu_end!r}")
+    kind = "branch point (symmetric)" if mode is not None else "fold"
+    free = np.array([k for k in range(n + 1) if k != mode])
+    rows = np.array([k for k in range(n) if k != mode])
+    ds_min = ds / 64 if ds_min is None else ds_min
+    ds_max = 8 * ds if ds_max is None else ds_max
+    direction = 1.0 if mu_end > mu0 else -1.0
+    curve = SingularCurve(kind)
+
+    def system(st, mu):
+        """The problem at mu, its linearization, the residual F and Jacobian J in w (its
+        mu column by a difference at mu + h)."""
+        prob = problem_at(mu)
+        lin = prob.linearize(st)
+        curve.linearizations += 1
+        sigma, phi, psi, bc = _bordered(lin, n, mode)
+        grad = _sigma_grad(lin, phi, psi, free, n)
+        F = np.append(lin.g[rows], sigma)
+        J = np.zeros((len(rows) + 1, len(free) + 1))
+        J[:-1, :-1] = lin.S[np.ix_(rows, free)]
+        J[-1, :-1] = grad[free]
+        lin_h = problem_at(mu + h * mu_scale).linearize(st)
+        curve.linearizations += 1
+        J[:, -1] = (np.append(lin_h.g[rows], _bordered(lin_h, n, mode, bc)[0]) - F) / h
+        return prob, lin, F, J
+
+    def move(prob, st, lin, mu, dw):
+        dz = np.zeros(n + 1)
+        dz[free] = dw[:-1]
+        st, alpha = prob.step(st, lin, dz)
+        return st, mu + dw[-1] * mu_scale, np.append(alpha * dw[:-1], dw[-1]), alpha
+
+    def tangent(J, previous):
+        tau = np.linalg.svd(J)[2][-1]
+        if previous is None:
+            return tau if tau[-1] * direction > 0 else -tau
+        return tau if tau @ previous > 0 else -tau
+
+    try:
+        prob, lin, F, J = system(state, mu0)
+    except (RuntimeError, np.linalg.LinAlgError) as exc:
+        curve.status, curve.message = "ended", f"the start cannot be linearized: {exc}"
+        return curve
+    if np.abs(F).max() > 1e3 * settings.tol * max(1.0, np.abs(J).max()):
+        curve.status, curve.message = "ended", (f"the start is not a {kind} of the problem at mu = {mu0:g} "
+                                                f"(residual {np.abs(F).max():.3g}): locate it first")
+        return curve
+    tau = tangent(J, None)
+    point = CurvePoint(float(mu0), state, float(prob.param(state)), 0)
+    curve.points.append(point)
+    while len(curve.points) < max_points:
+        ok = False
+        while not ok:
+            st, mu = point.state, point.mu
+            try:
+                prob = problem_at(mu)
+                st, mu, disp, alpha = move(prob, st, prob.linearize(st), mu, ds * tau)  # the predictor
+                curve.linearizations += 1
+                for it in range(1, max_iter + 1):
+                    prob, lin, F, J = system(st, mu)
+                    dw = np.linalg.solve(np.vstack([J, tau]), -np.append(F, tau @ disp - ds))
+                    if not np.all(np.isfinite(dw)):
+                        break
+                    st, mu, d, alpha = move(prob, st, lin, mu, dw)
+                    disp = disp + d
+                    if alpha == 1.0 and np.abs(dw).max() < settings.tol:
+                        ok, iterations = True, it
+                        break
+            except (RuntimeError, np.linalg.LinAlgError):
+                pass
+            if not ok:
+                ds /= 2
+                if ds < ds_min:
+                    curve.status = "ended"
+                    curve.message = (f"the {kind} could not be continued past mu = {point.mu:g} (t = {point.t:g}) "
+                                     f"with a step down to {ds_min:g}: a degenerate point")
+                    return curve
+        new = CurvePoint(float(mu), st, float(prob.param(st)), iterations)
+        tau_new = tangent(J, tau)
+        if tau_new[-1] * tau[-1] < 0:  # d mu / ds changed sign between the two points: a turn
+            f = abs(tau[-1]) / (abs(tau[-1]) + abs(tau_new[-1]))
+            curve.turns.append((point.mu + f * (new.mu - point.mu), point.t + f * (new.t - point.t)))
+            if stop_at_turn:
+                curve.points.append(new)
+                curve.status = "turned"
+                curve.message = (f"the {kind} turns back in mu near mu = {curve.turns[-1][0]:g}, t = "
+                                 f"{curve.turns[-1][1]:g} (a cusp, where it meets another fold, or a fold of the "
+                                 "curve)")
+                return curve
+        if (new.mu - mu_end) * direction >= 0:  # past the end: the last point at mu_end itself
+            r = solve_singular(problem_at(mu_end), new.state, settings, mode)
+            curve.linearizations += r.iterations
+            if r.converged:
+                curve.points.append(CurvePoint(float(mu_end), r.state, float(problem_at(mu_end).param(r.state)),
+                                               r.iterations))
+                curve.status = "complete"
+            else:
+                curve.points.append(new)
+                curve.status, curve.message = "complete", f"the last point lies past mu_end ({r.message} at mu_end)"
+            return curve
+        if (new.mu - mu0) * direction < 0:
+            curve.points.append(new)
+            curve.status, curve.message = "left the range", f"turned back past mu0 = {mu0:g}"
+            return curve
+        if t_range is not None and not (t_range[0] <= new.t <= t_range[1]):
+            curve.points.append(new)
+            curve.status = "left the range"
+            curve.message = f"t = {new.t:g} left {list(t_range)} at mu = {new.mu:g}"
+            return curve
+        curve.points.append(new)
+        point, tau = new, tau_new
+        if iterations <= 3:
+            ds = min(1.5 * ds, ds_max)
+    curve.status, curve.message = "max points", f"stopped after {max_points} points"
+    return curve

@@ -46,6 +46,29 @@ def test_the_continued_onset_is_each_designs_fold(onset_curve):
     assert all(k == "fold" for k in curve.kind)
 
 
+def test_the_onset_followed_by_arclength_is_the_same_curve(onset_curve):
+    """Pseudo-arclength in (lube, TP) over the same range: at least as many points, each a
+    fold (singular stiffness), the last at 1.1 nm itself, with the natural continuation's
+    TP there to 1e-8 nm; TP falls monotonically in between (no turn); a bad method is named."""
+    cases, first, nat = onset_curve
+    arc = continue_boundary(cases_at(cases), "onset", [1.0, 1.05, 1.1], first.point, (0.0, 45.0),
+                            method="arclength")
+    assert arc.status == "complete", arc.message
+    assert len(arc.mu) >= 3 and arc.mu[0] == 1.0 and arc.mu[-1] == 1.1 and np.all(np.diff(arc.mu) > 0)
+    assert abs(arc.tp_nm[-1] - nat.tp_nm[-1]) < 1e-8
+    assert abs(arc.min_spacing_nm[-1] - nat.min_spacing_nm[-1]) < 1e-8
+    assert np.all(np.diff(arc.tp_nm) < 0) and all(k == "fold" for k in arc.kind)
+    assert max(arc.iterations) <= 6
+    with pytest.raises(ValueError, match="method must be 'natural' or 'arclength', got 'x'"):
+        continue_boundary(cases.__getitem__, "onset", [1.0, 1.1], first.point, method="x")
+
+
+def cases_at(cases):
+    """case_at(mu): the fixture's case, or a new one at any other mu (the arclength steps
+    land between the fixture's values, and its differences in mu sit 1e-6 away)."""
+    return lambda mu: cases[mu] if mu in cases else design_case(SPACE, {"lube_nm": mu})
+
+
 def test_a_boundary_that_leaves_the_range_is_reported(onset_curve):
     """Thinner lubricant raises the onset: continued from 1.0 to 0.8 nm with a TP range
     ending 0.1 nm above the first onset, it leaves the range."""
@@ -103,50 +126,3 @@ def test_bad_set_is_named():
                        (["sigma_nm=nan"], "must be finite"), (["load_gf=two"], "must be a number")):
         with pytest.raises(ValueError, match=match):
             parse_design_values(bad)
-
-
-def _cusp_fold(mu, start, settings=None):
-    """The fold of x^3 - mu x + lam = 0 in lam (f = f_x = 0), by Newton on (x, lam) from
-    ``start`` (x in its pressure slot, lam in its TP): a closed-form stand-in for the
-    augmented system, returning what continue_boundary reads.  x plays the role of d*:
-    the branch followed has x > 0."""
-    from types import SimpleNamespace
-
-    from physics.equilibrium import NM, SolverState
-
-    x, lam = float(start.p[0]), float(start.v[3] / NM)
-    ok, it = False, 0
-    while it < 30 and not ok:
-        it += 1
-        F = np.array([x**3 - mu * x + lam, 3 * x**2 - mu])
-        J = np.array([[3 * x**2 - mu, 1.0], [6 * x, 0.0]])
-        try:
-            dx, dlam = np.linalg.solve(J, -F)
-        except np.linalg.LinAlgError:
-            break
-        x, lam = x + dx, lam + dlam
-        ok = max(abs(dx), abs(dlam)) < 1e-13
-    state = SolverState(np.array([x]), np.array([0.0, 0.0, 0.0, lam * NM]), (1, 1))
-    eq = SimpleNamespace(min_spacing_nm=x, state=state)
-    return SimpleNamespace(converged=ok, tp_nm=lam if ok else float("nan"), equilibrium=eq, kind="fold",
-                           iterations=it, message="" if ok else f"no convergence in {it} iterations")
-
-
-def test_a_fold_curve_ends_at_the_cusp():
-    """x^3 - mu x + lam = 0 (closed form): for mu > 0 its folds lie at x = +-sqrt(mu / 3),
-    lam = +-2 (mu / 3)^1.5; they meet at the cusp mu = 0 and there is none for mu < 0.  The
-    x > 0 fold followed from mu = 1 down matches the closed form at every value and is
-    reported ended within one smallest step (0.1 / 2^3) above the cusp, without hopping to
-    the x < 0 fold."""
-    from physics.equilibrium import NM, SolverState
-
-    mus = np.linspace(1.0, -0.5, 16)
-    x0 = np.sqrt(1 / 3)
-    start = SolverState(np.array([x0 + 0.01]), np.array([0.0, 0.0, 0.0, (2 * (1 / 3) ** 1.5 + 0.01) * NM]), (1, 1))
-    curve = continue_boundary(lambda mu: mu, "onset", mus, start, (-10.0, 10.0), locate=_cusp_fold)
-    assert curve.status == "ended" and "could not be continued" in curve.message
-    mu = np.array(curve.mu)
-    np.testing.assert_allclose(curve.tp_nm, 2 * (mu / 3) ** 1.5, rtol=1e-9, atol=1e-12)
-    assert np.all(np.array(curve.min_spacing_nm) > 0)
-    assert 0 < mu[-1] <= 0.1 / 8 + 1e-12
-    assert np.all(np.isin(np.round(mus[:10], 12), np.round(mu, 12)))  # every requested value down to 0.1

@@ -18,7 +18,7 @@ from scipy.optimize import brentq
 
 from physics.diagram import continue_boundary
 from physics.folds import FoldResult
-from physics.singular import FoldSettings, solve_singular
+from physics.singular import FoldSettings, continue_singular, solve_singular
 
 K, H0, A = 1.0, 10.0, 2.0
 
@@ -166,3 +166,44 @@ def test_a_pitchfork_continued_in_a_second_parameter():
     for b, t in zip(curve.mu, curve.tp_nm):
         assert abs(t - p_of_d(b ** (1 / 3))) < 1e-12
     assert max(curve.iterations[1:]) <= 6
+
+
+def test_the_fold_followed_by_arclength_through_the_cusp():
+    """Pseudo-arclength in (x, t, lam): the fold curve lam = 3 x^2, t = -2 x^3 is smooth
+    through the cusp (the augmented system stays regular there: its null vector is along
+    x), so the continuation passes it onto the other fold (x < 0, t > 0), reports the turn
+    in lam at the cusp, and stops once lam goes back past its start.  Every point on the
+    closed-form curve to 1e-14."""
+    x1, t1 = _cusp_fold(1.0)
+    c = continue_singular(cusp_singular, np.array([x1, t1]), 1.0, -0.5, ds=0.1)
+    assert c.status == "left the range" and "turned back" in c.message
+    assert len(c.turns) == 1
+    lam_turn, t_turn = c.turns[0]
+    assert abs(lam_turn) < 0.01 and abs(t_turn) < 1e-3  # within one step of the cusp (0, 0)
+    xs = np.array([p.state[0] for p in c.points])
+    assert xs[0] > 0 and xs[-1] < 0 and np.all(np.diff(xs) < 0)  # through x = 0, one way
+    for p in c.points:
+        assert abs(p.mu - 3 * p.state[0] ** 2) < 1e-14 and abs(p.t + 2 * p.state[0] ** 3) < 1e-14
+    assert max(p.iterations for p in c.points) <= 5
+    stop = continue_singular(cusp_singular, np.array([x1, t1]), 1.0, -0.5, ds=0.1, stop_at_turn=True)
+    assert stop.status == "turned" and len(stop.turns) == 1 and stop.points[-1].state[0] > -0.2
+
+
+def test_arclength_continuation_lands_on_mu_end_and_checks_its_start():
+    """The roll mode's branch point followed in beta by pseudo-arclength (symmetric
+    subspace) ends exactly at beta = 40, on p(d_r(beta)); a start that is not a singular
+    point of the problem is refused with a message, and bad settings name themselves."""
+    _, p_of_d, _ = spring_adhesion_problem(K, H0, A, C=0.01)
+    at = lambda b: roll_mode_singular(K, H0, A, C=0.01, kappa0=1.0, beta=b)  # noqa: E731
+    start = _on_branch_start(27.0 ** (1 / 3), p_of_d)
+    c = continue_singular(at, start, 27.0, 40.0, ds=0.05, mode=1, mu_scale=13.0)
+    assert c.status == "complete", c.message
+    assert c.points[-1].mu == 40.0 and not c.turns
+    for p in c.points:
+        assert abs(p.t - p_of_d(p.mu ** (1 / 3))) < 1e-12 and p.state[1] == 0.0
+    off = continue_singular(at, _on_branch_start(3.5, p_of_d), 27.0, 40.0, mode=1)
+    assert off.status == "ended" and "not a branch point (symmetric)" in off.message and len(off.points) == 0
+    with pytest.raises(ValueError, match="ds must be a positive number, got -0.1"):
+        continue_singular(at, start, 27.0, 40.0, ds=-0.1, mode=1)
+    with pytest.raises(ValueError, match="mu0 and mu_end must be finite and differ"):
+        continue_singular(at, start, 27.0, 27.0, mode=1)
