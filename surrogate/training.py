@@ -413,7 +413,47 @@ def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarra
             "stable_state_max_abs_error_min_spacing_nm_same_branch":
                 float(np.nanmax(err[same])) if same.any() else np.nan,
             "stable_state_other_branch_max_tp_from_onset_nm": float(far.max()) if len(far) else 0.0,
-            "stable_state_missing": int(np.isnan(err).sum())}
+            "stable_state_missing": int(np.isnan(err).sum()),
+            **_uniform_stable_state_errors(sur, cols, m, sel, on, contact)}
+
+
+UNIFORM_TP_POINTS = 101
+
+
+def _uniform_stable_state_errors(sur: Surrogate, cols: dict, m: np.ndarray, sel: np.ndarray, on: np.ndarray,
+                                 contact: np.ndarray, n: int = UNIFORM_TP_POINTS) -> dict:
+    """The stable state's d* error at ``n`` evenly spaced TPs per design, from 0 to its last
+    stable solver state (``stable_state_uniform_tp_*``): the "at any TP" a user asks about.
+    The continuation crowds its points near the folds (where d* is steep in TP, and where an
+    onset predicted a little off puts a point on the other branch), so the pointwise mean
+    weighs those more.  The solver's state at a grid TP is the linear interpolation of its
+    stable points on that TP's branch (flying below the onset, contact above); a TP that
+    neither covers is skipped."""
+    ids, tp, ds = cols["design_id"][m][sel], cols["tp_nm"][m][sel], cols["min_spacing_nm"][m][sel]
+    br, onset = contact[sel], on[sel]
+    rows, grid, ref, ref_br = [], [], [], []
+    for d in np.unique(ids):
+        k = np.flatnonzero(ids == d)
+        t = np.linspace(0.0, tp[k].max(), n)
+        for b, side in ((False, t < onset[k[0]]), (True, t > onset[k[0]])):
+            kb = k[br[k] == b]
+            if len(kb) < 2:
+                continue
+            kb = kb[np.argsort(tp[kb])]
+            g = t[side & (t >= tp[kb[0]]) & (t <= tp[kb[-1]])]
+            rows.append(np.full(len(g), kb[0]))
+            grid.append(g)
+            ref.append(np.interp(g, tp[kb], ds[kb]))
+            ref_br.append(np.full(len(g), int(b)))
+    if not rows:
+        return {}
+    rows, grid, ref, ref_br = map(np.concatenate, (rows, grid, ref, ref_br))
+    st = sur.stable_state({c: cols[c][m][sel][rows] for c in sur.design_parameters}, grid)
+    err = np.abs(st["min_spacing_nm"] - ref)
+    return {"stable_state_uniform_tp_points": int(len(grid)),
+            "stable_state_uniform_tp_mae_min_spacing_nm": float(np.nanmean(err)),
+            "stable_state_uniform_tp_max_abs_error_min_spacing_nm": float(np.nanmax(err)),
+            "stable_state_uniform_tp_branch_agreement": float((st["branch"] == ref_br).mean())}
 
 
 def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:

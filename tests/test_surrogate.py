@@ -314,6 +314,8 @@ def test_stable_state_metrics_separate_the_branch_from_the_error_on_it():
         design_parameters = ("lube_nm",)
 
         def stable_state(self, designs, tp_nm):
+            if len(tp_nm) != 3:  # the uniform-TP grid: see the next test
+                return {"min_spacing_nm": np.zeros(len(tp_nm)), "branch": np.zeros(len(tp_nm), int)}
             assert np.array_equal(tp_nm, tp)
             return {"min_spacing_nm": np.array([5.01, 0.6, 0.51]), "branch": np.array([0, 1, 1])}
 
@@ -324,6 +326,41 @@ def test_stable_state_metrics_separate_the_branch_from_the_error_on_it():
     assert r["stable_state_mae_min_spacing_nm_same_branch"] == pytest.approx(0.01)
     assert r["stable_state_max_abs_error_min_spacing_nm_same_branch"] == pytest.approx(0.01)
     assert r["stable_state_other_branch_max_tp_from_onset_nm"] == pytest.approx(0.05)
+
+
+def test_the_stable_state_on_an_even_tp_grid():
+    """Reference: hand-set linear branches.  One design, onset at TP = 10: solver states on
+    the flying branch d* = 10 - 0.5 TP at TP 0, 5, 9.95 and on the contact branch d* = -1 -
+    0.1 TP at 12, 20; a surrogate off by +0.02 nm (flying) and +0.03 nm (contact).  On 101
+    TPs from 0 to 20 the grid points at TP <= 9.95 take the flying reference, 12 <= TP <= 20
+    the contact one (the linear interpolation is exact here), those in between none."""
+    from types import SimpleNamespace
+
+    from surrogate.training import UNIFORM_TP_POINTS, _stable_state_errors
+
+    tp = np.array([0.0, 5.0, 9.95, 12.0, 20.0])
+    contact = np.array([0.0, 0.0, 0.0, 1.0, 1.0])
+    ds = np.where(contact > 0, -1 - 0.1 * tp, 10 - 0.5 * tp)
+    cols = {"design_id": np.zeros(5, int), "lube_nm": np.ones(5), "tp_nm": tp, "stable": np.ones(5, bool),
+            "branch_contact": contact, "min_spacing_nm": ds}
+    dm = SimpleNamespace(columns=cols, landmark_columns={"design_id": np.array([0]), "onset_tp_nm": np.array([10.0])})
+
+    class Exact:
+        design_parameters = ("lube_nm",)
+
+        def stable_state(self, designs, tp_nm):
+            c = tp_nm > 10
+            return {"min_spacing_nm": np.where(c, -1 - 0.1 * tp_nm + 0.03, 10 - 0.5 * tp_nm + 0.02),
+                    "branch": c.astype(int)}
+
+    r = _stable_state_errors(Exact(), dm, np.ones(5, bool))
+    grid = np.linspace(0, 20, UNIFORM_TP_POINTS)
+    n_fly, n_con = int((grid <= 9.95).sum()), int(((grid >= 12) & (grid <= 20)).sum())
+    assert r["stable_state_uniform_tp_points"] == n_fly + n_con
+    assert r["stable_state_uniform_tp_mae_min_spacing_nm"] == pytest.approx((0.02 * n_fly + 0.03 * n_con)
+                                                                            / (n_fly + n_con))
+    assert r["stable_state_uniform_tp_max_abs_error_min_spacing_nm"] == pytest.approx(0.03)
+    assert r["stable_state_uniform_tp_branch_agreement"] == 1.0
 
 
 def test_boundaries_on_the_analytic_branches(parabola):
