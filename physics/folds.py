@@ -177,6 +177,27 @@ class SliderProblem:
         alpha = _step_limit(self.model, self.model.full_pressure(p)[self.model.interior], dp, v, dv)
         return (p + alpha * dp, v + alpha * dv), alpha
 
+    def linearize_shifted(self, state, lin, h):
+        """The linearization here (the problem at mu + h) at ``state`` with the pressure
+        moved by h dp/dmu, its response to the second parameter (dp/dmu = -R_P^-1 dR/dmu,
+        with ``lin``'s factorization at mu: one residual evaluation more), kept as
+        ``dp_dparam`` for :meth:`step_with_param`."""
+        p, v = state
+        R_h = self.model.evaluate(p, v, jacobian=False).R
+        dp_dparam = lin.lu.solve(-(R_h - lin.ev.R)) / h
+        lin_h = self.linearize((p + h * dp_dparam, v))
+        lin_h.dp_dparam = dp_dparam
+        return lin_h
+
+    def step_with_param(self, state, lin, lin_h, h, dz, dmu):
+        """:meth:`step` with the pressure following a second parameter's change dmu too,
+        along ``lin_h.dp_dparam`` (:meth:`linearize_shifted`)."""
+        p, v = state
+        dp = lin.dp0 + lin.Zv @ dz + lin_h.dp_dparam * dmu
+        dv = dz * self.scale
+        alpha = _step_limit(self.model, self.model.full_pressure(p)[self.model.interior], dp, v, dv)
+        return (p + alpha * dp, v + alpha * dv), alpha
+
     def param(self, state):
         return state[1][3] / NM
 

@@ -93,7 +93,14 @@ class SingularProblem(Protocol[State]):
     parameter t: z has n + 1 entries); ``linearize`` a state (one factorization; raise
     RuntimeError with a message if the state cannot be linearized); ``step`` from a state
     along dz (in z's units; the problem may shorten it: it returns the new state and the
-    fraction alpha of dz taken); ``param``: t of a state, for the history."""
+    fraction alpha of dz taken); ``param``: t of a state, for the history.  Optional, for
+    :func:`continue_singular`: ``step_with_param(state, lin, lin_h, h, dz, dmu)``, the step
+    when the second parameter moves by dmu too (in the continuation's scaled units, lin_h the
+    linearization at mu + h there), for a problem whose state responds to it (the slider's
+    pressure); without it ``step``.  And ``linearize_shifted(state, lin, h)`` (on the problem
+    at mu + h, ``lin`` the linearization at mu): the linearization at mu + h at the state
+    moved along its response to mu (the slider's pressure, which the skew moves), so the mu
+    column of the Jacobian is the reduced system's; without it ``linearize(state)``."""
 
     n: int
 
@@ -269,8 +276,9 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
     the arclength condition tau . (w - w_k) = ds along the tangent tau at the last point
     w_k (the null vector of the augmented Jacobian, oriented like the one before; the
     first toward ``mu_end``).  The derivatives in mu are finite differences: the problem
-    linearized at mu + h * ``mu_scale`` at the same state (for the slider: another
-    factorization; its g includes the pressure's response to mu), at every iteration: a
+    linearized at mu + h * ``mu_scale`` (for the slider: another factorization, at the
+    pressure moved along its response to mu: without that, a parameter that changes the
+    Reynolds equation, e.g. the skew, left Newton linear at a rate ~0.1), at every iteration: a
     column kept from the first iteration failed near the cusp, where it is what keeps the
     system regular.  Because mu is an
     unknown, the curve is followed through turns in mu: where the boundary has a cusp (the
@@ -300,26 +308,32 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
     curve = SingularCurve(kind)
 
     def system(st, mu):
-        """The problem at mu, its linearization, the residual F and Jacobian J in w (its
-        mu column by a difference at mu + h)."""
+        """At (st, mu): the problem, its linearizations at mu and mu + h (mu_scale units),
+        the residual F and the Jacobian J in w (its mu column a difference)."""
         prob = problem_at(mu)
         lin = prob.linearize(st)
-        curve.linearizations += 1
         sigma, phi, psi, bc = _bordered(lin, n, mode)
         grad = _sigma_grad(lin, phi, psi, free, n)
         F = np.append(lin.g[rows], sigma)
         J = np.zeros((len(rows) + 1, len(free) + 1))
         J[:-1, :-1] = lin.S[np.ix_(rows, free)]
         J[-1, :-1] = grad[free]
-        lin_h = problem_at(mu + h * mu_scale).linearize(st)
-        curve.linearizations += 1
+        prob_h = problem_at(mu + h * mu_scale)
+        lin_h = prob_h.linearize_shifted(st, lin, h) if hasattr(prob_h, "linearize_shifted") else prob_h.linearize(st)
+        curve.linearizations += 2
         J[:, -1] = (np.append(lin_h.g[rows], _bordered(lin_h, n, mode, bc)[0]) - F) / h
-        return prob, lin, F, J
+        return prob, lin, lin_h, F, J
 
-    def move(prob, st, lin, mu, dw):
+    def move(at, st, mu, dw):
+        """The step dw from st (linearized in ``at``): the problem's own state moves with mu
+        where it offers ``step_with_param`` (the slider's pressure)."""
+        prob, lin, lin_h = at[:3]
         dz = np.zeros(n + 1)
         dz[free] = dw[:-1]
-        st, alpha = prob.step(st, lin, dz)
+        if hasattr(prob, "step_with_param"):
+            st, alpha = prob.step_with_param(st, lin, lin_h, h, dz, dw[-1])
+        else:
+            st, alpha = prob.step(st, lin, dz)
         return st, mu + dw[-1] * mu_scale, np.append(alpha * dw[:-1], dw[-1]), alpha
 
     def tangent(J, previous):
@@ -329,31 +343,29 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
         return tau if tau @ previous > 0 else -tau
 
     try:
-        prob, lin, F, J = system(state, mu0)
+        base = system(state, mu0)
     except (RuntimeError, np.linalg.LinAlgError) as exc:
         curve.status, curve.message = "ended", f"the start cannot be linearized: {exc}"
         return curve
+    F, J = base[3], base[4]
     if np.abs(F).max() > 1e3 * settings.tol * max(1.0, np.abs(J).max()):
         curve.status, curve.message = "ended", (f"the start is not a {kind} of the problem at mu = {mu0:g} "
                                                 f"(residual {np.abs(F).max():.3g}): locate it first")
         return curve
     tau = tangent(J, None)
-    point = CurvePoint(float(mu0), state, float(prob.param(state)), 0)
+    point = CurvePoint(float(mu0), state, float(base[0].param(state)), 0)
     curve.points.append(point)
     while len(curve.points) < max_points:
         ok = False
         while not ok:
-            st, mu = point.state, point.mu
             try:
-                prob = problem_at(mu)
-                st, mu, disp, alpha = move(prob, st, prob.linearize(st), mu, ds * tau)  # the predictor
-                curve.linearizations += 1
+                st, mu, disp, alpha = move(base, point.state, point.mu, ds * tau)  # the predictor
                 for it in range(1, max_iter + 1):
-                    prob, lin, F, J = system(st, mu)
-                    dw = np.linalg.solve(np.vstack([J, tau]), -np.append(F, tau @ disp - ds))
+                    at = system(st, mu)
+                    dw = np.linalg.solve(np.vstack([at[4], tau]), -np.append(at[3], tau @ disp - ds))
                     if not np.all(np.isfinite(dw)):
                         break
-                    st, mu, d, alpha = move(prob, st, lin, mu, dw)
+                    st, mu, d, alpha = move(at, st, mu, dw)
                     disp = disp + d
                     if alpha == 1.0 and np.abs(dw).max() < settings.tol:
                         ok, iterations = True, it
@@ -367,8 +379,14 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
                     curve.message = (f"the {kind} could not be continued past mu = {point.mu:g} (t = {point.t:g}) "
                                      f"with a step down to {ds_min:g}: a degenerate point")
                     return curve
-        new = CurvePoint(float(mu), st, float(prob.param(st)), iterations)
-        tau_new = tangent(J, tau)
+        new = CurvePoint(float(mu), st, float(at[0].param(st)), iterations)
+        try:
+            base_new = system(st, mu)  # at the new point: its tangent and the next predictor
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            curve.points.append(new)
+            curve.status, curve.message = "ended", f"the point at mu = {new.mu:g} cannot be linearized: {exc}"
+            return curve
+        tau_new = tangent(base_new[4], tau)
         if tau_new[-1] * tau[-1] < 0:  # d mu / ds changed sign between the two points: a turn
             f = abs(tau[-1]) / (abs(tau[-1]) + abs(tau_new[-1]))
             curve.turns.append((point.mu + f * (new.mu - point.mu), point.t + f * (new.t - point.t)))
@@ -400,7 +418,7 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
             curve.message = f"t = {new.t:g} left {list(t_range)} at mu = {new.mu:g}"
             return curve
         curve.points.append(new)
-        point, tau = new, tau_new
+        point, tau, base = new, tau_new, base_new
         if iterations <= 3:
             ds = min(1.5 * ds, ds_max)
     curve.status, curve.message = "max points", f"stopped after {max_points} points"

@@ -116,17 +116,46 @@ def test_symmetry_is_detected_and_decides_the_kind(end):
     assert r.kind == "fold"
 
 
-def test_an_asymmetric_sliders_fold_from_near_and_far():
+def _skewed_case(skew_deg):
+    s = physics.load_slider()
+    return physics.Case(s, dataclasses.replace(s.conditions, skew_deg=skew_deg), grid=GRID,
+                        interface=physics.InterfaceParams())
+
+
+@pytest.fixture(scope="module")
+def skewed():
+    """femto-public on a disk skewed by 5 degrees and its onset (the continuation's)."""
+    case = _skewed_case(5.0)
+    bd = case.sweep((15.0, 40.0), start=case.solve(15.0), max_boundaries=1).first_loss
+    assert bd is not None and bd.kind == "fold"
+    return case, bd
+
+
+def test_an_asymmetric_sliders_fold_from_near_and_far(skewed):
     """A 5 degree skew breaks the symmetry (roll -12 urad on the flying branch); from 0.1 nm
     below the fold a first step of 0.5 nm would leave the branch past it, and from 1.5 nm
     below Newton overshoots: the trust region with rejection converges from both."""
-    s = physics.load_slider()
-    case = physics.Case(s, dataclasses.replace(s.conditions, skew_deg=5.0), grid=GRID,
-                        interface=physics.InterfaceParams())
-    bd = case.sweep((15.0, 40.0), start=case.solve(15.0), max_boundaries=1).first_loss
-    assert bd is not None and bd.kind == "fold"
+    case, bd = skewed
     for below in (0.1, 1.5):
         r = case.fold(case.solve(bd.tp_nm - below))
         assert r.converged, (below, r.message)
         assert abs(r.tp_nm - bd.tp_nm) < physics.ContinuationSettings().boundary_tol
         assert r.factorizations <= 16
+
+
+def test_the_fold_continued_in_the_skew_converges_fast(skewed):
+    """The skew changes the Reynolds equation (the disk velocity), so the fold's pressure
+    moves with it: pseudo-arclength from 5 to 6 degrees (physics.singular.continue_singular
+    through SliderProblem, whose linearization at mu + h follows the pressure's response)
+    takes a few Newton iterations per point and ends on the fold solved for at 6 degrees
+    directly (reference: locate_fold from the same start)."""
+    from physics.folds import SliderProblem
+    from physics.singular import continue_singular
+
+    case, bd = skewed
+    start = case.fold(case.solve(bd.tp_nm - 0.1)).equilibrium.state
+    c = continue_singular(lambda mu: SliderProblem(_skewed_case(mu), 1e-6), (start.p, start.v), 5.0, 6.0, ds=0.5)
+    assert c.status == "complete" and c.points[-1].mu == 6.0, c.message
+    assert max(p.iterations for p in c.points[1:-1]) <= 5
+    ref = _skewed_case(6.0).fold(start)
+    assert ref.converged and abs(c.points[-1].t - ref.tp_nm) < 1e-8
