@@ -116,8 +116,6 @@ def _start_state(case, start) -> SolverState:
     return state
 
 
-
-
 class _SliderLinearization:
     """The slider at (p, v): one sparse factorization of the pressure Jacobian, the pressure
     correction dp0 and sensitivities Z, the reduced residual g = G + G_P dp0 and Jacobian S

@@ -139,11 +139,7 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
     settings = settings or FoldSettings()
     n = problem.n
     symmetric = mode is not None
-    if symmetric and not (isinstance(mode, int) and 0 <= mode < n):
-        raise ValueError(f"mode must be an index of q in [0, {n}), got {mode!r}")
-    kind = "branch point (symmetric)" if symmetric else "fold"
-    free = np.array([k for k in range(n + 1) if k != mode])  # unknowns among z
-    rows = np.array([k for k in range(n) if k != mode])  # equations solved
+    kind, free, rows = _subspace(n, mode)
     history = []
     message = f"no convergence in {settings.max_iter} iterations"
     radius = prev_radius = settings.branch_radius if symmetric else settings.radius
@@ -195,6 +191,15 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
         if alpha == 1.0 and step < settings.tol:
             return SingularPoint(True, state, lin, it, f"converged: {kind}", history, kind)
     return SingularPoint(False, state, lin, it, message, history, kind)
+
+
+def _subspace(n: int, mode: int | None) -> tuple[str, np.ndarray, np.ndarray]:
+    """The kind of singular point, the unknowns among z and the equations solved: all, or
+    (``mode``: the symmetric subspace) all but q_mode and its equation."""
+    if mode is not None and not (isinstance(mode, int) and not isinstance(mode, bool) and 0 <= mode < n):
+        raise ValueError(f"mode must be an index of q in [0, {n}), got {mode!r}")
+    kind = "branch point (symmetric)" if mode is not None else "fold"
+    return kind, np.array([k for k in range(n + 1) if k != mode]), np.array([k for k in range(n) if k != mode])
 
 
 def _bordering(lin, n: int, mode: int | None) -> tuple[np.ndarray, np.ndarray]:
@@ -252,8 +257,8 @@ class SingularCurve:
     step could be continued, down to the smallest step: a degenerate point) or "max points";
     ``turns``: (mu, t) where the curve turns back in mu (d mu / ds changes sign: a cusp
     of the boundary in (mu, t), where the fold meets another fold, or a fold of the
-    boundary curve itself); ``linearizations``: the cost (two per corrector iteration:
-    at mu and mu + h)."""
+    boundary curve itself); ``linearizations``: the cost (two per corrector iteration and
+    two per point: at mu and mu + h)."""
 
     kind: str
     points: list = field(default_factory=list)
@@ -277,13 +282,13 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
     w_k (the null vector of the augmented Jacobian, oriented like the one before; the
     first toward ``mu_end``).  The derivatives in mu are finite differences: the problem
     linearized at mu + h * ``mu_scale`` (for the slider: another factorization, at the
-    pressure moved along its response to mu: without that, a parameter that changes the
-    Reynolds equation, e.g. the skew, left Newton linear at a rate ~0.1), at every iteration: a
-    column kept from the first iteration failed near the cusp, where it is what keeps the
-    system regular.  Because mu is an
-    unknown, the curve is followed through turns in mu: where the boundary has a cusp (the
-    fold meets the branch's other fold and both disappear) it passes on to that other fold,
-    and the turn is reported (``SingularCurve.turns``).  Step control: ``ds`` grows by
+    pressure moved along its response to mu -- without that, a parameter that changes the
+    Reynolds equation, e.g. the skew, left Newton linear at a rate ~0.1), at every
+    iteration (a column kept from the first iteration failed near the cusp, where it is what
+    keeps the system regular).  Because mu is an unknown, the curve is followed through
+    turns in mu: where the boundary has a cusp (the fold meets the branch's other fold and
+    both disappear) it passes on to that other fold, and the turn is reported
+    (``SingularCurve.turns``).  Step control: ``ds`` grows by
     1.5 (to ``ds_max``, 8 ds) after a corrector that converged in at most 3 iterations and
     halves after one that failed (to ``ds_min``, ds / 64: then the curve has "ended").  The
     last point is solved at ``mu_end`` itself (:func:`solve_singular` from the point just
@@ -292,16 +297,12 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
     onset, which is no longer an onset past its cusp)."""
     settings = settings or FoldSettings()
     n = problem_at(mu0).n
-    if mode is not None and not (isinstance(mode, int) and 0 <= mode < n):
-        raise ValueError(f"mode must be an index of q in [0, {n}), got {mode!r}")
+    kind, free, rows = _subspace(n, mode)
     for name, v in (("ds", ds), ("mu_scale", mu_scale), ("h", h)):
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v!r}")
     if not (math.isfinite(mu0) and math.isfinite(mu_end)) or mu0 == mu_end:
         raise ValueError(f"mu0 and mu_end must be finite and differ, got {mu0!r}, {mu_end!r}")
-    kind = "branch point (symmetric)" if mode is not None else "fold"
-    free = np.array([k for k in range(n + 1) if k != mode])
-    rows = np.array([k for k in range(n) if k != mode])
     ds_min = ds / 64 if ds_min is None else ds_min
     ds_max = 8 * ds if ds_max is None else ds_max
     direction = 1.0 if mu_end > mu0 else -1.0
