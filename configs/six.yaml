@@ -23,8 +23,8 @@ trainer:
         mode: min
         patience: 10          # validation checks, i.e. 10 x check_val_every_n_epoch epochs
 model:
-  hidden: 64
-  layers: 3
+  hidden: 256             # wider than the 2-D default: 64 x 3 underfits six parameters (TP off 0.5-1 nm at the training designs' own positions; stable state at even TPs 0.17 nm, 128 x 4: 0.13, 256 x 4: 0.10, 512 x 4: 0.095 at 3x the prediction cost)
+  layers: 4
   activation: silu
   lr: 0.002
   weight_decay: 1.0e-04
