@@ -119,7 +119,8 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
         return curve
     points = [(mu_values[0], r0)]
     if method == "arclength":
-        return _continue_arclength(case_at, curve, mu_values, r0, tp_range, settings or FoldSettings(), progress, t0)
+        return _continue_arclength(case_at, curve, mu_values, r0, tp_range, settings or FoldSettings(), progress, t0,
+                                   locate)
 
     def record(mu, r):
         curve.mu.append(mu)
@@ -172,12 +173,12 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
 
 
 def _continue_arclength(case_at, curve: BoundaryCurve, mu_values, r0, tp_range, settings: FoldSettings, progress,
-                        t0: float) -> BoundaryCurve:
+                        t0: float, locate) -> BoundaryCurve:
     """``continue_boundary(method="arclength")`` from the located ``r0``: the slider's
     augmented system followed by :func:`physics.singular.continue_singular` in mu scaled by
     the range (so a step of 1 / (len(mu_values) - 1) moves mu by at most that fraction of
-    it), each point's equilibrium from one augmented Newton iteration at it."""
-    from .folds import SliderProblem, _solve
+    it), each point's equilibrium from ``locate`` at it (one augmented Newton iteration)."""
+    from .folds import SliderProblem
 
     mu0, mu_end = mu_values[0], mu_values[-1]
     symmetric = r0.kind == "branch point (symmetric)"
@@ -189,7 +190,7 @@ def _continue_arclength(case_at, curve: BoundaryCurve, mu_values, r0, tp_range, 
                           mu_end, ds=ds, mode=2 if symmetric else None, settings=settings, mu_scale=span,
                           ds_max=ds, t_range=tuple(tp_range), stop_at_turn=True)
     for pt in c.points:
-        r = r0 if pt.iterations == 0 else _solve(case_at(pt.mu), SolverState(*pt.state, shape), settings, symmetric)
+        r = r0 if pt.iterations == 0 else locate(case_at(pt.mu), SolverState(*pt.state, shape), settings)
         if not (r.converged and _on_branch(curve.boundary, r.equilibrium) and tp_range[0] <= r.tp_nm <= tp_range[1]):
             break
         curve.mu.append(pt.mu)
