@@ -71,6 +71,17 @@ class BoundaryCurve:
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    def add(self, mu: float, r, iterations: int, progress=None) -> None:
+        """Append the located point ``r`` (a :class:`~physics.folds.FoldResult`) at ``mu``,
+        found in ``iterations``; ``progress`` (if given) is told (mu, TP)."""
+        self.mu.append(mu)
+        self.tp_nm.append(r.tp_nm)
+        self.min_spacing_nm.append(r.equilibrium.min_spacing_nm)
+        self.kind.append(r.kind)
+        self.iterations.append(iterations)
+        if progress is not None:
+            progress(mu, r.tp_nm)
+
 
 def _on_branch(which: str, eq) -> bool:
     """A flying onset has d* > 0, a contact end d* < 0 (solid contact)."""
@@ -121,17 +132,7 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
     if method == "arclength":
         return _continue_arclength(case_at, curve, mu_values, r0, tp_range, settings or FoldSettings(), progress, t0,
                                    locate)
-
-    def record(mu, r):
-        curve.mu.append(mu)
-        curve.tp_nm.append(r.tp_nm)
-        curve.min_spacing_nm.append(r.equilibrium.min_spacing_nm)
-        curve.kind.append(r.kind)
-        curve.iterations.append(r.iterations)
-        if progress is not None:
-            progress(mu, r.tp_nm)
-
-    record(*points[0])
+    curve.add(mu_values[0], r0, r0.iterations, progress)
     lo, hi = tp_range
     k = 1
     target = mu_values[1]
@@ -153,7 +154,7 @@ def continue_boundary(case_at, which: str, mu_values, start, tp_range=(0.0, 45.0
                                  f"(TP = {r.tp_nm:.3f} nm there)")
                 break
             points.append((target, r))
-            record(target, r)
+            curve.add(target, r, r.iterations, progress)
             if target == mu_values[k]:
                 k += 1
                 if k == len(mu_values):
@@ -193,13 +194,7 @@ def _continue_arclength(case_at, curve: BoundaryCurve, mu_values, r0, tp_range, 
         r = r0 if pt.iterations == 0 else locate(case_at(pt.mu), SolverState(*pt.state, shape), settings)
         if not (r.converged and _on_branch(curve.boundary, r.equilibrium) and tp_range[0] <= r.tp_nm <= tp_range[1]):
             break
-        curve.mu.append(pt.mu)
-        curve.tp_nm.append(r.tp_nm)
-        curve.min_spacing_nm.append(r.equilibrium.min_spacing_nm)
-        curve.kind.append(r.kind)
-        curve.iterations.append(pt.iterations)
-        if progress is not None:
-            progress(pt.mu, r.tp_nm)
+        curve.add(pt.mu, r, pt.iterations, progress)
     status = {"complete": "complete", "left the range": "left the TP range"}.get(c.status, "ended")
     curve.status, curve.message = status, c.message
     if c.status == "left the range" and "t = " in c.message:

@@ -169,8 +169,12 @@ class SliderProblem:
         return _SliderLinearization(self, *state)
 
     def step(self, state, lin, dz):
+        return self._move(state, lin.dp0 + lin.Zv @ dz, dz)
+
+    def _move(self, state, dp, dz):
+        """The pressure by dp and the attitude by dz (scaled) together, shortened by the
+        Newton solver's step limit; returns the new state and the fraction taken."""
         p, v = state
-        dp = lin.dp0 + lin.Zv @ dz
         dv = dz * self.scale
         alpha = _step_limit(self.model, self.model.full_pressure(p)[self.model.interior], dp, v, dv)
         return (p + alpha * dp, v + alpha * dv), alpha
@@ -190,11 +194,7 @@ class SliderProblem:
     def step_with_param(self, state, lin, lin_h, h, dz, dmu):
         """:meth:`step` with the pressure following a second parameter's change dmu too,
         along ``lin_h.dp_dparam`` (:meth:`linearize_shifted`)."""
-        p, v = state
-        dp = lin.dp0 + lin.Zv @ dz + lin_h.dp_dparam * dmu
-        dv = dz * self.scale
-        alpha = _step_limit(self.model, self.model.full_pressure(p)[self.model.interior], dp, v, dv)
-        return (p + alpha * dp, v + alpha * dv), alpha
+        return self._move(state, lin.dp0 + lin.Zv @ dz + lin_h.dp_dparam * dmu, dz)
 
     def param(self, state):
         return state[1][3] / NM

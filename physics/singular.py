@@ -100,7 +100,8 @@ class SingularProblem(Protocol[State]):
     pressure); without it ``step``.  And ``linearize_shifted(state, lin, h)`` (on the problem
     at mu + h, ``lin`` the linearization at mu): the linearization at mu + h at the state
     moved along its response to mu (the slider's pressure, which the skew moves), so the mu
-    column of the Jacobian is the reduced system's; without it ``linearize(state)``."""
+    column of the Jacobian is the reduced system's; without it ``linearize(state)``.  The two
+    go together (the slider's step reads the response its shifted linearization keeps)."""
 
     n: int
 
