@@ -417,8 +417,10 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         """The singular point from eq by the augmented system, or None (continuation next)."""
         from .folds import locate_end, locate_fold
 
-        r = (locate_fold if name == "flying" else locate_end)(case, eq)
-        out.equilibria += r.iterations
+        # (the end's start is on the contact branch, chained from the jump: on an asymmetric
+        # slider the branch may be walked to its sharp fold where the fold system alone fails)
+        r = locate_fold(case, eq) if name == "flying" else locate_end(case, eq, approach="fallback")
+        out.equilibria += r.solves
         out.augmented_iterations += r.iterations
         tol = settings.boundary_tol
         ok = r.converged and lo - tol <= r.tp_nm <= hi + tol and on_branch(r.equilibrium)
@@ -429,7 +431,7 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
             return None
         kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
         out.pieces[name] = Branch(visited + [r.equilibrium], [], True, f"chained solves, then the {r.kind} "
-                                  f"solved for directly in {r.iterations} iterations")
+                                  f"solved for directly in {r.effort}")
         return Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, len(visited), True, False, r.equilibrium)
 
     def follow(name, eq, stop):

@@ -541,8 +541,11 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     each with the settings :data:`WARM_FOLD`.  An onset not accepted is
     searched near the neighbour's (:meth:`physics.Case.locate`: chained solves up to 1 nm
     below it, the augmented system, the continuation if that fails), an end not accepted
-    the trace's way (the jump past the onset, the contact branch followed down to its first
-    loss).  Without ``warm``: the trace's own path (:meth:`physics.Case.trace` with
+    from the jump past the onset: on an asymmetric slider the contact branch walked to its
+    fold and the fold solved for (:func:`physics.folds.locate_end` with ``approach``
+    "first"; the sharp folds of skewed designs are rarely reached from a neighbour's), else
+    (or if that fails) the trace's way, the branch followed down to its first loss.
+    Without ``warm``: the trace's own path (:meth:`physics.Case.trace` with
     ``boundaries_only``).  ``guesses`` (onset TP, end TP, margin nm: a surrogate's
     prediction) replace the neighbour's TP as the place to search near, and with them
     the search near them replaces the cold trace.  ``rec["states"]`` gets this design's
@@ -550,7 +553,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     followed (name -> :class:`physics.arclength.Branch`)."""
     from .continuation import JUMP_PAST_FOLD_NM, below_onset, jump_case, sweep_case
     from .equilibrium import NM
-    from .folds import locate_end, locate_fold
+    from .folds import locate_end, locate_fold, mirror_symmetric
 
     t0, t1 = tp_range
     warm = warm or {}
@@ -560,7 +563,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
 
     def direct(fn, state, ok):
         r = fn(case, state, WARM_FOLD)
-        rec["solves"] += r.iterations
+        rec["solves"] += r.solves
         if r.converged and ok(r.equilibrium):
             return r
         return None
@@ -575,7 +578,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
                    lambda e: t0 - tol <= e.protrusion_nm <= t1 + tol and e.min_spacing_nm > 0)
         if r is not None:
             onset = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, "fold", 1, True, False, r.equilibrium),
-                     f"fold solved for directly from design {src}'s in {r.iterations} iterations")
+                     f"fold solved for directly from design {src}'s in {r.effort}")
     if onset is not None and warm.get("end") is not None:
         d_on = onset[0].min_spacing_nm
         r = direct(locate_end, warm["end"], lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
@@ -583,7 +586,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
         if r is not None:
             kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
             end = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, 0, True, False, r.equilibrium),
-                   f"{r.kind} solved for directly from design {src}'s in {r.iterations} iterations")
+                   f"{r.kind} solved for directly from design {src}'s in {r.effort}")
     searched_end = False  # the contact branch was followed down already
     if onset is None and (warm.get("onset") is not None or guesses is not None):  # chained, then solved for
         if guesses is not None:
@@ -627,7 +630,15 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     if onset is not None and end is None and not searched_end:  # the trace's way: jump, down the contact branch
         jump = jump_case(case, onset[0].point, onset[0].tp_nm + JUMP_PAST_FOLD_NM)
         rec["solves"] += 1
-        if jump is not None:
+        if jump is not None and not mirror_symmetric(case.model):  # walked to its fold, then solved for
+            d_on = onset[0].min_spacing_nm
+            r = direct(lambda c, st, s: locate_end(c, st, s, approach="first"), jump,
+                       lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm and below_onset(e, d_on))
+            if r is not None:
+                end = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, "fold", 0, True, False, r.equilibrium),
+                       f"contact branch walked from the jump past the onset to near its fold, the fold solved "
+                       f"for ({r.effort})")
+        if jump is not None and end is None:
             down = sweep_case(case, (jump.protrusion_nm, t0), start=jump, max_boundaries=1)
             rec["solves"] += len(down.points)
             if down.first_loss is not None:

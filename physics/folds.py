@@ -19,10 +19,21 @@ The trust region with rejection (:class:`~physics.singular.FoldSettings`) makes 
 nm below the fold converge, on femto-public and on the same slider with a 5 degree skew
 (asymmetric), from 0.1 to 2 nm below.  Converged means a full Newton step below
 ``FoldSettings.tol``: the force balance holds and S_qq is singular to Newton's precision.
+
+Where the fold is sharp in the attitude that basin is small: the end of the contact branch
+of a skewed slider on a rotating disk turns in TP within ~1 nm while its roll runs on by
+20-40 urad (TP - TP_C ~ a (roll - roll_C)^2, a ~ 1.5e-3 nm/urad^2 on femto-six-boundaries'
+designs), sigma flattens away from the fold, and the augmented Newton from 0.5 nm above it
+takes full steps 10-20x too long and crawls under its trust region.  From a start on the
+branch itself, :func:`locate_end` can walk to the fold first (``approach``;
+:func:`approach_fold`: along the branch, each step to the vertex of the parabola in TP
+through the last two points, the arclength along the new point's tangent, as the branch is
+near a quadratic fold) and solve the fold system from within 0.005 nm of it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -42,7 +53,8 @@ from .equilibrium import (
 )
 from .singular import FoldSettings, solve_singular
 
-__all__ = ["FoldResult", "FoldSettings", "SliderProblem", "locate_end", "locate_fold", "mirror_symmetric"]
+__all__ = ["Approach", "FoldResult", "FoldSettings", "SliderProblem", "approach_fold", "locate_end", "locate_fold",
+           "mirror_symmetric"]
 
 
 @dataclass
@@ -52,7 +64,7 @@ class FoldResult:
     its stiffness is singular), the cost (``iterations``, ``factorizations``:
     one each per Newton step) and ``history`` (TP nm, sigma, scaled step) per iteration.
     ``converged`` False: ``message`` says why (``tp_nm`` NaN, the last iterate in
-    ``equilibrium``)."""
+    ``equilibrium``, None where there was none)."""
 
     converged: bool
     tp_nm: float
@@ -62,6 +74,18 @@ class FoldResult:
     message: str
     history: list = field(default_factory=list)
     kind: str = "fold"  # or "branch point (symmetric)" (see locate_end)
+    approach_points: int = 0  # equilibria of :func:`approach_fold` before the augmented Newton
+
+    @property
+    def solves(self) -> int:
+        """Equilibria and augmented Newton iterations: the cost as the dataset counts it."""
+        return self.iterations + self.approach_points
+
+    @property
+    def effort(self) -> str:
+        """The cost in words, for messages."""
+        walk = f", after the branch was followed {self.approach_points} points" if self.approach_points else ""
+        return f"{self.iterations} iterations{walk}"
 
 
 def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
@@ -71,7 +95,8 @@ def locate_fold(case, start: Equilibrium | SolverState, settings: FoldSettings |
     return _solve(case, _start_state(case, start), settings or FoldSettings(), symmetric=False)
 
 
-def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None) -> FoldResult:
+def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | None = None,
+               approach: str | None = None) -> FoldResult:
     """The end of the contact branch (point C: where it loses stability as TP falls) near
     ``start`` (a state on the contact branch above it, a neighbour's end), TP free.
 
@@ -83,11 +108,129 @@ def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | 
     0, unknowns (p, h_te, pitch, TP), equations R = 0, the lift and pitch balances and
     sigma of S_qq bordered with the roll direction (b = c = e_roll), regular at the branch
     point.  Otherwise (an asymmetric slider: the crossing is a fold) the fold system.
-    ``FoldResult.kind`` says which was solved."""
+    ``FoldResult.kind`` says which was solved.
+
+    ``approach`` (asymmetric only; for a ``start`` on the branch whose end is wanted, e.g.
+    the contact state just past the onset, never a neighbour's: from a state on another
+    branch the walk finds that branch's fold): "first" follows the branch from ``start`` to
+    near its TP minimum (:func:`approach_fold`) and solves the fold system from there;
+    "fallback" does so only where the fold system from ``start`` does not converge.
+    ``approach_points`` and ``factorizations`` count the walk, ``message`` says so."""
+    if approach not in (None, "first", "fallback"):
+        raise ValueError(f"approach must be None, 'first' or 'fallback', got {approach!r}")
     settings = settings or FoldSettings()
     state = _start_state(case, start)
     sym = abs(state.v[2]) < 1e-3 * 1e-6 and mirror_symmetric(case.model)
-    return _solve(case, state, settings, symmetric=sym)
+    if sym or approach is None:
+        return _solve(case, state, settings, symmetric=sym)
+    first = None
+    if approach == "fallback":
+        first = _solve(case, state, settings, symmetric=False)
+        if first.converged:
+            return first
+    walk = approach_fold(case, state, toward=-1)
+    if walk.state is None:
+        if first is None:
+            return FoldResult(False, math.nan, None, 0, walk.factorizations, f"the branch not approached: "
+                              f"{walk.message}", approach_points=walk.points)
+        first.message += f"; the branch not approached either ({walk.message})"
+        first.factorizations += walk.factorizations
+        first.approach_points = walk.points
+        return first
+    # from the walk's end the fold is within ~0.1 (scaled) in roll: a first step up to that
+    r = _solve(case, walk.state, dataclasses.replace(settings, radius=max(settings.radius, 0.1)), symmetric=False)
+    r.message = f"{r.message} ({walk.message})"
+    r.factorizations += walk.factorizations
+    r.approach_points = walk.points
+    if first is not None:
+        r.message += f"; from the start: {first.message} in {first.iterations} iterations"
+        r.iterations += first.iterations
+        r.factorizations += first.factorizations
+        r.history = first.history + r.history
+    return r
+
+
+@dataclass
+class Approach:
+    """Where :func:`approach_fold` stopped: ``state`` (None: no start on the branch, or a
+    loss of stability before the fold), the ``points`` solved and their ``factorizations``."""
+
+    state: SolverState | None
+    points: int
+    factorizations: int
+    message: str
+
+
+def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: float = 0.1,
+                  tol_nm: float = 0.005, max_points: int = 16, max_turn: float = 0.8) -> Approach:
+    """Follow the equilibrium branch through ``start`` (first solved for at its TP) to the
+    extremum of TP on it (``toward`` -1: TP falling to a minimum, the contact branch's end;
+    +1: rising to a maximum, the flying branch's onset): a fold.
+
+    Each step is a pseudo-arclength corrector (:class:`physics.continuation._SliderProblem`,
+    scaled units, 1 = 10 nm) of length ``ds`` along the last point's tangent; the next length
+    is the distance to the vertex of the parabola in TP through the new point (its TP and
+    dTP/ds along its tangent) and the point before, at most twice the last (doubling where
+    the parabola has no vertex on the way).  A step whose tangent turns by more than
+    acos(``max_turn``) (~37 degrees) is halved and retried: near a sharp fold a long step
+    lands on another branch.  Stops when the predicted TP change to the vertex is below
+    ``tol_nm`` (the start for the fold system: within its basin) or after ``max_points``
+    points.  A point that turns unstable before the vertex (TP still moving ``toward``) means
+    stability is lost before the fold, which this does not locate: ``state`` None."""
+    from .continuation import _SliderProblem
+    from .equilibrium import SolverSettings, newton
+    from .reynolds import H_REF
+
+    state = _start_state(case, start)
+    model = case.model
+    nm = H_REF / NM  # nm per scaled unit
+    # a corrector that needs more than 8 iterations: the step was too long (halved)
+    prob = _SliderProblem(model, case.conditions, case.interface_forces, SolverSettings(), 8)
+    res = newton(model, state.p, state.v, (0, 1, 2), case.conditions, SolverSettings(), case.interface_forces)
+    nfac = res.factorizations
+    if not res.converged:
+        return Approach(None, 0, nfac, f"no equilibrium at the start's TP ({res.message})")
+    st = prob._wrap(res)
+    t = prob.tangent(st, None)
+    if t[3] * toward < 0:
+        t = -t
+    points = tries = 0
+    stable = bool(st[1].stable)  # (a start past the fold: unstable, nothing to check)
+    while points < max_points and tries < 2 * max_points:
+        tries += 1
+        u0 = prob.u(st)
+        with np.errstate(over="ignore", invalid="ignore"):  # a step too long may overflow: it fails, is halved
+            cur, its = prob.correct(st, t, u0 + ds * t, ds)
+        nfac += its
+        if cur is None:
+            ds /= 2
+            continue
+        t_new = prob.tangent(cur, t)  # oriented as the last
+        if t_new @ t < max_turn:
+            ds /= 2
+            continue
+        points += 1
+        prev_u, st, t = u0, cur, t_new
+        u = prob.u(cur)
+        # minimize f = -toward TP: the parabola through the new point (f, slope m along its
+        # tangent) and the point before (f at its coordinate along that tangent)
+        s1 = float(t @ (prev_u - u))
+        f1, f2, m2 = -toward * prev_u[3], -toward * u[3], -toward * t[3]
+        if m2 < 0 and stable and not cur[1].stable:
+            return Approach(None, points, nfac, f"stability lost at TP = {u[3] * nm:.4f} nm before the "
+                            "fold (not a fold)")
+        stable = bool(cur[1].stable)
+        c = (f1 - f2 - m2 * s1) / s1 ** 2
+        step = -m2 / (2 * c) if c > 0 else -math.copysign(2 * abs(ds), m2)
+        step = float(np.clip(step, -2 * abs(ds), 2 * abs(ds)))
+        if abs(m2 * step / 2) * nm < tol_nm:
+            return Approach(SolverState(cur[0].p_int, cur[0].v, model.shape), points, nfac,
+                            f"the branch followed to within {tol_nm} nm of its TP "
+                            f"{'minimum' if toward < 0 else 'maximum'} in {points} points")
+        ds = step
+    return Approach(SolverState(st[0].p_int, st[0].v, model.shape), points, nfac,
+                    f"the branch followed for {points} points toward its TP "
+                    f"{'minimum' if toward < 0 else 'maximum'} (not within {tol_nm} nm)")
 
 
 def mirror_symmetric(model, rtol: float = 1e-9) -> bool:

@@ -159,3 +159,61 @@ def test_the_fold_continued_in_the_skew_converges_fast(skewed):
     assert max(p.iterations for p in c.points[1:-1]) <= 5
     ref = _skewed_case(6.0).fold(start)
     assert ref.converged and abs(c.points[-1].t - ref.tp_nm) < 1e-8
+
+
+@pytest.fixture(scope="module")
+def skewed_end(skewed):
+    """The skewed slider's contact branch from the jump past its onset, swept down through
+    its end (the sweep's first loss: det K's sign change bisected to 0.01 nm)."""
+    case, bd = skewed
+    jump = jump_case(case, bd.point, bd.tp_nm + 0.02)
+    down = case.sweep((jump.protrusion_nm, 0.0), start=jump, max_boundaries=1)
+    assert down.first_loss is not None and down.first_loss.kind == "fold"
+    return jump, down
+
+
+def test_an_asymmetric_sliders_sharp_end_is_walked_to(skewed, skewed_end):
+    """The contact branch of the 5 degree skewed slider turns in TP within ~0.5 nm while its
+    roll runs on by ~15 urad (-52 -> -67 urad): a sharp fold whose basin for the augmented
+    Newton is smaller than 0.4 nm (it does not converge from there).  Walked along the
+    branch first (physics.folds.approach_fold), from 0.4 nm above and from the jump past the
+    onset 7.5 nm above, the fold system converges onto the end the continuation locates
+    (reference: the sweep down the contact branch, det K's sign change bisected to 0.01
+    nm)."""
+    case, _ = skewed
+    jump, down = skewed_end
+    end = down.first_loss
+    start = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4)))
+    assert locate_end(case, start).converged is False  # the augmented Newton alone
+    tol = physics.ContinuationSettings().boundary_tol
+    for st, approach, points in ((start, "fallback", 5), (jump, "first", 9)):
+        r = locate_end(case, st, approach=approach)
+        assert r.converged and r.kind == "fold", r.message
+        assert abs(r.tp_nm - end.tp_nm) < tol
+        assert abs(r.equilibrium.roll_urad - end.point.roll_urad) < 2.0  # (the bisection's 0.01 nm in TP)
+        eig = np.sort(np.abs(r.equilibrium.eigenvalues.real))
+        assert eig[0] < 1e-6 * eig[1]  # singular stiffness
+        first = 30 if approach == "fallback" else 0  # the augmented Newton's failed try from the start
+        assert 0 < r.approach_points <= points and r.iterations - first <= 10
+    with pytest.raises(ValueError, match="approach"):
+        locate_end(case, start, approach="always")
+
+
+def test_a_boundaries_design_walks_to_the_end_its_neighbour_does_not_reach(skewed, skewed_end):
+    """Mode "boundaries" (physics.dataset.locate_design) with a neighbour's end state the
+    fold system does not converge from (the skewed slider's contact state 0.4 nm above its
+    sharp end): the end is walked to from the jump past the onset and solved for, equal
+    to the sweep's (0.01 nm), the design's record says so."""
+    from physics.dataset import case_inputs, locate_design
+
+    case, bd = skewed
+    _, down = skewed_end
+    end = down.first_loss
+    near = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4)))
+    warm = {"design_id": 7, "start": None, "onset": bd.point.state, "end": near.state}
+    rec = {"points": [], "boundaries": [], "solves": 0, "states": None}
+    locate_design(case, (0.0, 45.0), {"design_id": 0, **case_inputs(case)}, warm, rec)
+    row = next(p for p in rec["points"] if p["branch_kind"] == "contact_down")
+    assert "walked from the jump" in row["message"], row["message"]
+    assert abs(row["tp_nm"] - end.tp_nm) < physics.ContinuationSettings().boundary_tol
+    assert rec["states"]["end"] is not None
