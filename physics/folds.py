@@ -181,6 +181,11 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
     from .equilibrium import SolverSettings, newton
     from .reynolds import H_REF
 
+    if toward not in (-1, 1):
+        raise ValueError(f"toward must be -1 (a TP minimum) or +1 (a maximum), got {toward!r}")
+    for name, val in (("ds", ds), ("tol_nm", tol_nm)):
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not (math.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be a positive number, got {val!r}")
     state = _start_state(case, start)
     model = case.model
     nm = H_REF / NM  # nm per scaled unit

@@ -16,7 +16,7 @@ import pytest
 
 import physics
 from physics.continuation import jump_case
-from physics.folds import FoldSettings, locate_end, locate_fold, mirror_symmetric
+from physics.folds import FoldSettings, approach_fold, locate_end, locate_fold, mirror_symmetric
 
 GRID = physics.GridSettings(nx=41, ny=31)
 
@@ -197,6 +197,8 @@ def test_an_asymmetric_sliders_sharp_end_is_walked_to(skewed, skewed_end):
         assert 0 < r.approach_points <= points and r.iterations - first <= 10
     with pytest.raises(ValueError, match="approach"):
         locate_end(case, start, approach="always")
+    with pytest.raises(ValueError, match="toward"):
+        approach_fold(case, start, toward=0)
 
 
 def test_a_boundaries_design_walks_to_the_end_its_neighbour_does_not_reach(skewed, skewed_end):
