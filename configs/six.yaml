@@ -4,7 +4,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 300
+  max_epochs: 600         # 300 stopped short: the training designs' own TP at s < 0.45 was 0.22 nm off (0.13 at 600), the stable state at even TPs 0.099 -> 0.074 nm
   check_val_every_n_epoch: 10
   log_every_n_steps: 10
   default_root_dir: runs/fit
@@ -21,7 +21,7 @@ trainer:
       init_args:
         monitor: val_loss
         mode: min
-        patience: 10          # validation checks, i.e. 10 x check_val_every_n_epoch epochs
+        patience: 20          # validation checks, i.e. 20 x check_val_every_n_epoch epochs (10 stopped members while the training designs' fit still improved)
 model:
   hidden: 256             # wider than the 2-D default: 64 x 3 underfits six parameters (TP off 0.5-1 nm at the training designs' own positions; stable state at even TPs 0.17 nm, 128 x 4: 0.13, 256 x 4: 0.10, 512 x 4: 0.095 at 3x the prediction cost)
   layers: 4

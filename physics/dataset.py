@@ -543,7 +543,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     below it, the augmented system, the continuation if that fails), an end not accepted
     from the jump past the onset: on an asymmetric slider the contact branch walked to its
     fold and the fold solved for (:func:`physics.folds.locate_end` with ``approach``
-    "first"; the sharp folds of skewed designs are rarely reached from a neighbour's), else
+    "first"; the sharp folds of skewed designs are often not reached from a neighbour's), else
     (or if that fails) the trace's way, the branch followed down to its first loss.
     Without ``warm``: the trace's own path (:meth:`physics.Case.trace` with
     ``boundaries_only``).  ``guesses`` (onset TP, end TP, margin nm: a surrogate's
@@ -630,7 +630,8 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     if onset is not None and end is None and not searched_end:  # the trace's way: jump, down the contact branch
         jump = jump_case(case, onset[0].point, onset[0].tp_nm + JUMP_PAST_FOLD_NM)
         rec["solves"] += 1
-        if jump is not None and not mirror_symmetric(case.model):  # walked to its fold, then solved for
+        # walked to its fold, then solved for (a symmetric slider's end is a branch point: followed as before)
+        if jump is not None and not mirror_symmetric(case.model):
             d_on = onset[0].min_spacing_nm
             r = direct(lambda c, st, s: locate_end(c, st, s, approach="first"), jump,
                        lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm and below_onset(e, d_on))
