@@ -429,10 +429,9 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
             out.messages.append(f"{name}: the augmented system from TP = {eq.protrusion_nm:.3f} nm was not "
                                 f"accepted ({why}); continuation instead")
             return None
-        kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
         out.pieces[name] = Branch(visited + [r.equilibrium], [], True, f"chained solves, then the {r.kind} "
                                   f"solved for directly in {r.effort}")
-        return Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, len(visited), True, False, r.equilibrium)
+        return r.boundary(len(visited))
 
     def follow(name, eq, stop):
         if abs(stop - eq.protrusion_nm) < 1e-9:  # the start is already at the range's end: nothing to follow

@@ -90,7 +90,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .arclength import Boundary
 from .design import BY_NAME, DESIGN_PARAMETERS, PARAMETERS, check_gas, check_table, table_value
 from .design import short as _short
 from .design import unknown_message as _unknown
@@ -577,15 +576,14 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
         r = direct(locate_fold, warm["onset"],
                    lambda e: t0 - tol <= e.protrusion_nm <= t1 + tol and e.min_spacing_nm > 0)
         if r is not None:
-            onset = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, "fold", 1, True, False, r.equilibrium),
+            onset = (r.boundary(1),
                      f"fold solved for directly from design {src}'s in {r.effort}")
     if onset is not None and warm.get("end") is not None:
         d_on = onset[0].min_spacing_nm
         r = direct(locate_end, warm["end"], lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
                    and below_onset(e, d_on))
         if r is not None:
-            kind = "fold" if r.kind == "fold" else "eigenvalue crossing"
-            end = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, kind, 0, True, False, r.equilibrium),
+            end = (r.boundary(0),
                    f"{r.kind} solved for directly from design {src}'s in {r.effort}")
     searched_end = False  # the contact branch was followed down already
     if onset is None and (warm.get("onset") is not None or guesses is not None):  # chained, then solved for
@@ -636,7 +634,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
             r = direct(lambda c, st, s: locate_end(c, st, s, approach="first"), jump,
                        lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm and below_onset(e, d_on))
             if r is not None:
-                end = (Boundary(r.tp_nm, r.equilibrium.min_spacing_nm, "fold", 0, True, False, r.equilibrium),
+                end = (r.boundary(0),
                        f"contact branch walked from the jump past the onset to near its fold, the fold solved "
                        f"for ({r.effort})")
         if jump is not None and end is None:

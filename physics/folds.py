@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from .arclength import Boundary
 from .equilibrium import (
     NM,
     Equilibrium,
@@ -80,6 +81,13 @@ class FoldResult:
     def solves(self) -> int:
         """Equilibria and augmented Newton iterations: the cost as the dataset counts it."""
         return self.iterations + self.approach_points
+
+    def boundary(self, index: int) -> Boundary:
+        """The located point as a continuation's :class:`~physics.arclength.Boundary` (a
+        fold, or for the symmetric branch point an eigenvalue crossing: the branch goes on)
+        at ``index`` of its branch's points, stable before it.  Converged results only."""
+        kind = "fold" if self.kind == "fold" else "eigenvalue crossing"
+        return Boundary(self.tp_nm, self.equilibrium.min_spacing_nm, kind, index, True, False, self.equilibrium)
 
     @property
     def effort(self) -> str:
