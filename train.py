@@ -41,6 +41,10 @@ def main(argv=None) -> int:
     ap.add_argument("--plots", type=int, default=4)
     ap.add_argument("--verify", type=int, default=5, help="held-out designs to verify with the solver (0: none)")
     ap.add_argument("--workers", type=int, default=None, help="solver processes for the verification")
+    ap.add_argument("--min-spacing", choices=("auto", "geometry", "network"), default="auto",
+                    help="d* on the stable flying branch from the predicted attitude through the slider's surface "
+                         "(geometry), the network's own (network), or the better of the two on the validation "
+                         "designs (auto, the default)")
     ap.add_argument("overrides", nargs="*", help="LightningCLI overrides, e.g. --trainer.max_epochs=50 (after --)")
     a = ap.parse_args(argv)
     from physics.report import cli_error
@@ -53,7 +57,8 @@ def main(argv=None) -> int:
 
         torch.set_num_threads(min(2, torch.get_num_threads()))
         t0 = time.perf_counter()
-        metrics = train_ensemble(a.config, a.members, a.out, tuple(a.overrides), a.plots, a.verify, a.workers)
+        metrics = train_ensemble(a.config, a.members, a.out, tuple(a.overrides), a.plots, a.verify, a.workers,
+                                 geometry=a.min_spacing)
     except (ValueError, OSError) as exc:  # bad options or data, a file that cannot be read or written
         return cli_error(exc)
     except KeyboardInterrupt:

@@ -4,7 +4,7 @@ Near lubricant contact the equilibria of a TFC slider are multi-valued in TP: th
 folds back (a turning point, where det K changes sign and the slider jumps).  Natural
 continuation in TP stops or jumps there; the generic engine of :mod:`physics.arclength`
 follows the branch in the scaled coordinates u = (h_te, L pitch, B roll, TP) / 10 nm.
-This module is the slider's side of its contract (:class:`_SliderProblem`: the tangent
+This module is the slider's side of its contract (:class:`BranchProblem`: the tangent
 from the same bordered factorization the Newton corrector uses, pressure eliminated) and
 the drivers, each on a :class:`physics.Case` with a keyword form for a slider:
 :func:`sweep_case` / :func:`sweep_protrusion` (one branch), :func:`trace_case` /
@@ -99,7 +99,7 @@ class Branch:
 # the slider
 
 
-class _SliderProblem:
+class BranchProblem:
     """Continuation of slider equilibria in TP (pressure eliminated by the bordered solve)."""
 
     FREE = (0, 1, 2, 3)
@@ -150,9 +150,9 @@ class _SliderProblem:
                      constraint=(t, u_pred))
         if not res.converged:
             return None, res.iterations
-        return self._wrap(res), res.iterations
+        return self.wrap(res), res.iterations
 
-    def _wrap(self, res):
+    def wrap(self, res):
         return res, build_equilibrium(self.model, self.conditions, res, res.v[3] / NM, self.interface_forces)
 
     def at_param(self, state, tp_nm):
@@ -171,7 +171,7 @@ class _SliderProblem:
                 pass
         v0[3] = tp_nm * NM
         res = newton(self.model, p0, v0, (0, 1, 2), self.conditions, self.settings, self.interface_forces)
-        return self._wrap(res) if res.converged else None
+        return self.wrap(res) if res.converged else None
 
 
 def sweep_protrusion(slider, tp_nm=(0.0, 20.0), interface=None, profile="B", conditions=None, grid=None,
@@ -209,7 +209,7 @@ def sweep_case(case: Case, tp_nm=(0.0, 20.0), start: Equilibrium | None = None,
     if not eq0.converged:
         return Branch([eq0], [], False, f"no equilibrium at the start TP = {t0} nm: {eq0.message}",
                       status=Status.NO_START)
-    problem = _SliderProblem(case.model, case.conditions, case.interface_forces, solver,
+    problem = BranchProblem(case.model, case.conditions, case.interface_forces, solver,
                              settings.max_corrector_iterations)
     # re-solve the start on the continuation's own footing (keeps its factorization)
     st0 = eq0.state

@@ -175,7 +175,7 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
     extremum of TP on it (``toward`` -1: TP falling to a minimum, the contact branch's end;
     +1: rising to a maximum, the flying branch's onset): a fold.
 
-    Each step is a pseudo-arclength corrector (:class:`physics.continuation._SliderProblem`,
+    Each step is a pseudo-arclength corrector (:class:`physics.continuation.BranchProblem`,
     scaled units, 1 = 10 nm) of length ``ds`` along the last point's tangent; the next length
     is the distance to the vertex of the parabola in TP through the new point (its TP and
     dTP/ds along its tangent) and the point before, at most twice the last (doubling where
@@ -185,7 +185,7 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
     ``tol_nm`` (the start for the fold system: within its basin) or after ``max_points``
     points.  A point that turns unstable before the vertex (TP still moving ``toward``) means
     stability is lost before the fold, which this does not locate: ``state`` None."""
-    from .continuation import _SliderProblem
+    from .continuation import BranchProblem
     from .equilibrium import SolverSettings, newton
     from .reynolds import H_REF
 
@@ -198,12 +198,12 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
     model = case.model
     nm = H_REF / NM  # nm per scaled unit
     # a corrector that needs more than 8 iterations: the step was too long (halved)
-    prob = _SliderProblem(model, case.conditions, case.interface_forces, SolverSettings(), 8)
+    prob = BranchProblem(model, case.conditions, case.interface_forces, SolverSettings(), 8)
     res = newton(model, state.p, state.v, (0, 1, 2), case.conditions, SolverSettings(), case.interface_forces)
     nfac = res.factorizations
     if not res.converged:
         return Approach(None, 0, nfac, f"no equilibrium at the start's TP ({res.message})")
-    st = prob._wrap(res)
+    st = prob.wrap(res)
     t = prob.tangent(st, None)
     if t[3] * toward < 0:
         t = -t

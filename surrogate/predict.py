@@ -17,6 +17,12 @@ the flying branch: TP, d*, dTP/ds = 0 and P(stable) = 1/2; the end at s = 0.05 o
 contact branch: TP, d*, P(stable) = 1/2), so the fold, the loss of stability and
 :meth:`Surrogate.boundaries` coincide, at the head's much more precise values.
 
+d* from the attitude.  A surrogate trained by :func:`surrogate.training.fit_ensemble` carries
+its slider's surface (``Surrogate.geometry``, :mod:`surrogate.geometry`): each member's d* is
+the minimum spacing over the surface at the member's own TP, fh, pitch and roll -- exact
+where the minimum jumps from the protrusion to a trailing-edge corner, which the network's
+own d* output rounds off -- before the pins.  ``geometry = None`` gives the network's d*.
+
 Domain.  Inputs must be finite and physical (design parameters > 0, TP >= 0): anything
 else is a ValueError naming the value.  Every answer carries ``in_domain`` flags (per
 design parameter, and for the query TP) against the training design space and TP range,
@@ -58,6 +64,13 @@ from surrogate.roots import (
     wiggle_roots,
 )
 from surrogate.store import METADATA_FILE
+
+GEOMETRY_FILE = "spacing_geometry.npz"
+# d* from the attitude on the flying branch up to s = GEOMETRY_BLEND[0] (past the fold and its
+# probes at 1/2 +- 0.01), blended linearly into the network's own d* by GEOMETRY_BLEND[1]:
+# the kink is on the stable flying branch; past the fold and in contact the network's d* is
+# better (femto-six's held-out designs: see docs/surrogate.md)
+GEOMETRY_BLEND = (0.52, 0.62)
 
 
 class OutOfDomainWarning(UserWarning):
@@ -170,6 +183,7 @@ class Surrogate:
         self.design_parameters = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
         self.metadata = dict(metadata or {})
         self.members = members
+        self.geometry = None  # a SpacingGeometry: d* from the attitude (surrogate.geometry)
 
     # -- construction, files -------------------------------------------------------------
     @classmethod
@@ -197,7 +211,11 @@ class Surrogate:
             name = f"member_{i}{store.WEIGHTS_SUFFIX}"
             store.save_member(m, path / name)
             records.append(store.member_record(m, name))
-        meta = {**self.metadata, "format_version": store.FORMAT_VERSION, "members": records,
+        meta = {k: v for k, v in self.metadata.items() if k != "spacing_geometry"}
+        if self.geometry is not None:
+            store.save_geometry(self.geometry, path / GEOMETRY_FILE)
+            meta["spacing_geometry"] = {"file": GEOMETRY_FILE, **self.geometry.record()}
+        meta = {**meta, "format_version": store.FORMAT_VERSION, "members": records,
                 "inputs": list(self.inputs), "targets": list(self.targets),
                 "normalization": dict(self.members[0].hparams["normalization"]),
                 "saved": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
@@ -211,7 +229,10 @@ class Surrogate:
         member file must lie inside the folder (:mod:`surrogate.store`; a refused file raises
         :class:`~surrogate.store.ModelFileError` naming it)."""
         members, meta = store.load_members(path)
-        return cls.from_members(members, meta)
+        sur = cls.from_members(members, meta)
+        if meta.get("spacing_geometry") is not None:
+            sur.geometry = store.load_geometry(path, meta["spacing_geometry"])
+        return sur
 
     # -- uncertainty ----------------------------------------------------------------------
     @property
@@ -320,6 +341,8 @@ class Surrogate:
                 sx = torch.cat([sa, probes.expand(n, -1)], 1)
                 y, logit = self.model(self._x(da, branch, sx))
                 y, logit = y.reshape(y.shape[0], n, sx.shape[1], -1), logit.reshape(logit.shape[0], n, sx.shape[1])
+                if self.geometry is not None and branch == 0:  # d* from the member's own TP, fh, pitch, roll
+                    y = self._geometric_min_spacing(da, sx, y)
                 if pinned:
                     y, logit = pin_curves(pins, sa, y, logit, self.model.landmarks(da), self.targets)
                 ys.append(y)
@@ -328,6 +351,24 @@ class Surrogate:
             k = 1
             return torch.zeros(k, 0, m, len(self.targets)), torch.zeros(k, 0, m)
         return torch.cat(ys, 1), torch.cat(ls, 1)
+
+    def _geometric_min_spacing(self, d: torch.Tensor, s: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """``y`` (K, U, M, T) of the flying branch at positions ``s`` (U, M) with its d*
+        replaced, on the stable part (s <= 1/2, and the fold's probes), by the minimum spacing
+        over the slider's surface at each member's TP, fh, pitch and roll
+        (:mod:`surrogate.geometry`), blended back into the network's own d* by
+        :data:`GEOMETRY_BLEND` past the fold."""
+        i = {t: self.targets.index(t) for t in ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad",
+                                                  "roll_urad")}
+        lo, hi = GEOMETRY_BLEND
+        w = torch.clamp((hi - s) / (hi - lo), 0.0, 1.0)  # (U, M): 1 up to lo, 0 from hi
+        if not bool((w > 0).any()):
+            return y
+        y = y.clone()
+        geo = self.geometry.min_spacing(self.geometry.scale_of(self.design_parameters, d), y[..., i["tp_nm"]],
+                                        y[..., i["fh_transducer_nm"]], y[..., i["pitch_urad"]], y[..., i["roll_urad"]])
+        y[..., i["min_spacing_nm"]] = w * geo + (1 - w) * y[..., i["min_spacing_nm"]]
+        return y
 
     def evaluate_points(self, designs: np.ndarray, branch: np.ndarray, s: np.ndarray) -> dict:
         """The ensemble at given branch positions: ``designs`` (N, n_design) physical, in the

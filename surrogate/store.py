@@ -8,6 +8,8 @@ Format 2 (written by :meth:`surrogate.Surrogate.save`)::
                              hyperparameters (plain JSON)
     FOLDER/member_K.npz      the member's state dict: one array per tensor (NumPy .npz,
                              read with ``allow_pickle=False``: arrays only, no objects)
+    FOLDER/spacing_geometry.npz  (optional) the slider's surface points for d* from the
+                             attitude (:mod:`surrogate.geometry`; arrays, read the same way)
 
 Format 1 (earlier versions: ``member_K.ckpt``, a torch file) and the Lightning checkpoints
 that training writes are read with ``torch.load(weights_only=True)``, PyTorch's restricted
@@ -49,6 +51,32 @@ def save_member(member: MemberBase, path) -> None:
     arrays = {k: v.detach().cpu().numpy() for k, v in member.state_dict().items()}
     with atomic_target(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
+
+
+def save_geometry(geometry, path) -> None:
+    """A :class:`~surrogate.geometry.SpacingGeometry`'s arrays as ``path`` (.npz, atomic)."""
+    from physics.files import atomic_target
+
+    with atomic_target(path) as tmp, open(tmp, "wb") as f:
+        f.write(geometry.to_bytes())
+
+
+def load_geometry(folder, record):
+    """The :class:`~surrogate.geometry.SpacingGeometry` a model folder's metadata names
+    (``record``: {"file": name, "scale_parameter": ..., "info": ...}), its file checked and
+    read like a member's (arrays only)."""
+    from surrogate.geometry import SpacingGeometry
+
+    folder = Path(folder)
+    if not isinstance(record, dict) or not isinstance(record.get("file"), str):
+        raise ModelFileError(f"{folder / METADATA_FILE}: 'spacing_geometry' must be {{'file': ..., ...}}, "
+                             f"got {record!r:.200}")
+    path = member_path(folder, record["file"], "spacing geometry file")
+    arrays = {k: v.numpy() for k, v in _read_npz(path).items()}
+    try:
+        return SpacingGeometry.from_arrays(arrays, record)
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: {exc}") from None
 
 
 def member_record(member: MemberBase, weights: str) -> dict:
@@ -94,19 +122,19 @@ def load_members(folder) -> tuple[list[MemberNet], dict]:
     return members, meta
 
 
-def member_path(folder, name) -> Path:
-    """``folder/name`` for a member file named in the folder's metadata: a plain file name
-    (no directory part, absolute path or '..'), an existing file whose real location (links
-    followed) is inside the folder."""
+def member_path(folder, name, what: str = "member file") -> Path:
+    """``folder/name`` for a file named in the folder's metadata (a member's weights, the
+    spacing geometry): a plain file name (no directory part, absolute path or '..'), an
+    existing file whose real location (links followed) is inside the folder."""
     folder = Path(folder)
     if not isinstance(name, str) or not name or name in (".", "..") or Path(name).name != name or "\\" in name:
-        raise ModelFileError(f"{folder / METADATA_FILE}: member file {name!r} refused: a member must be a plain "
+        raise ModelFileError(f"{folder / METADATA_FILE}: {what} {name!r} refused: it must be a plain "
                              "file name inside the model folder")
     path = folder / name
     if not path.is_file():
-        raise ModelFileError(f"{path}: member file missing")
+        raise ModelFileError(f"{path}: {what} missing")
     if not path.resolve().is_relative_to(folder.resolve()):
-        raise ModelFileError(f"{path}: member file refused: it leads outside the model folder "
+        raise ModelFileError(f"{path}: {what} refused: it leads outside the model folder "
                              f"(to {path.resolve()})")
     return path
 

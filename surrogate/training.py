@@ -12,7 +12,9 @@
 from __future__ import annotations
 
 import json
+import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -114,15 +116,22 @@ def _stamp(dm: EquilibriumDataModule, config) -> str:
 
 
 def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",
-                 extra_args: tuple = (), progress: bool = True) -> tuple[Surrogate, EquilibriumDataModule, dict]:
+                 extra_args: tuple = (), progress: bool = True,
+                 geometry: str | bool = "auto") -> tuple[Surrogate, EquilibriumDataModule, dict]:
     """Train ``members`` members (seeds 0..K-1) with ``config`` (plus LightningCLI
     ``extra_args`` such as ``--data.path=...``) and save them as a Surrogate in ``out``.
+    ``geometry``: d* on the stable flying branch from the predicted attitude through the
+    slider's surface (:func:`spacing_geometry`) -- ``"auto"``: where that is the better on
+    the members' validation designs (:func:`geometry_choice`), ``"geometry"``: always,
+    ``"network"`` or False: never (the branch network's own d*); True is ``"auto"``.
     A member whose training finished (``out/members/member_K/done.json``, same arguments,
     config text and training data) is not trained again when the same call is repeated.  Returns
     (the saved-and-reloaded Surrogate, the DataModule, {"train_seconds", "member_test",
     "member_checkpoints"})."""
     import logging
 
+    if geometry not in ("auto", "geometry", "network", True, False):
+        raise ValueError(f"geometry must be 'auto', 'geometry' or 'network', got {geometry!r}")
     t0 = time.perf_counter()
     out = Path(out)
     bar = EnsembleProgress(members) if progress else None
@@ -131,8 +140,6 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     quiet = {n: logging.getLogger(n).level for n in ("lightning.pytorch", "lightning.fabric")}
     for n in quiet:
         logging.getLogger(n).setLevel(logging.WARNING)
-    import warnings
-
     # two notices about Lightning's own dependencies, not about this run; that the arguments
     # given here take precedence over the calling script's command line (they do, by design);
     # and that a small training set has fewer batches than the logging interval
@@ -179,11 +186,82 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     dm.setup()
     loaded = [_load_member_checkpoint(out, p) for p in ckpts]
     sur = Surrogate.from_members(loaded, {**_metadata(dm, config, ckpts), "val_designs_by_member": val_designs})
-    sur.metadata["calibration"] = calibrate(sur, dm)
+    if geometry in ("auto", "geometry", True):
+        geo = spacing_geometry(dm)
+        if geo is not None:
+            choice = geometry_choice(sur, dm, geo)
+            sur.metadata["min_spacing_choice"] = choice
+            sur.geometry = geo if (geometry == "geometry" or choice["geometry_better"]) else None
+            choice["used"] = sur.geometry is not None
+    sur.metadata["calibration"] = calibrate(sur, dm)  # (with d* as it will be predicted)
     sur.save(out)
     info = {"train_seconds": round(time.perf_counter() - t0, 1), "member_test": member_tests,
             "member_checkpoints": ckpts}
     return Surrogate.load(out), dm, info  # what was saved
+
+
+GEOMETRY_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
+
+
+def spacing_geometry(dm: EquilibriumDataModule):
+    """The :class:`~surrogate.geometry.SpacingGeometry` of the DataModule's slider, its
+    candidates chosen at the attitudes of every design but the test designs (none, with a
+    warning, when the targets lack the attitude or the slider cannot be loaded: then d* is
+    the network's)."""
+    from surrogate.geometry import SpacingGeometry
+
+    missing = [t for t in GEOMETRY_TARGETS if t not in dm.targets]
+    if missing:
+        warnings.warn(f"d* from the network: the targets lack {missing} for d* from the attitude", stacklevel=2)
+        return None
+    space = dm.meta.get("design_space")
+    cols = dm.columns
+    keep = ~dm.masks["test"]
+    names = [*GEOMETRY_TARGETS, "steepness"]
+    try:
+        return SpacingGeometry.build(space, {k: cols[k][keep] for k in names if k in cols})
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # the slider's files gone, an old dataset
+        warnings.warn(f"d* from the network: the slider's surface could not be built ({type(exc).__name__}: {exc})",
+                      stacklevel=2)
+        return None
+
+
+def geometry_choice(sur: Surrogate, dm: EquilibriumDataModule, geo) -> dict:
+    """Each member's d* error on its own validation designs (which it did not train on),
+    at the dataset's flying points where the geometry acts (s below the blend's end), with
+    the network's own d* and with d* from the attitude through ``geo``: {"points",
+    "network_mae_nm", "geometry_mae_nm", "geometry_better"}.  (femto-six, skewed disk: the
+    geometry is better; femto-small, unskewed, whose minimum never leaves the protrusion:
+    the network.)"""
+    from surrogate.data import split_designs
+    from surrogate.predict import GEOMETRY_BLEND
+
+    hp, cols = dm.hparams, dm.columns
+    members = len(sur.metadata.get("val_designs_by_member") or []) or 1
+    ids = np.unique(cols["design_id"])
+    err = {"network": [], "geometry": []}
+    keep = sur.geometry
+    try:
+        for k in range(members):
+            val = split_designs(ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]
+            m = (np.isin(cols["design_id"], val) & (cols["branch_contact"] < 0.5)
+                 & (cols["branch_frac"] < GEOMETRY_BLEND[1]))
+            if not m.any():
+                continue
+            design = torch.as_tensor(np.stack([cols[c][m] for c in sur.design_parameters], 1), dtype=torch.float32)
+            s = torch.as_tensor(cols["branch_frac"][m], dtype=torch.float32)
+            i = sur.targets.index("min_spacing_nm")
+            for name, g in (("network", None), ("geometry", geo)):
+                sur.geometry = g
+                y = sur.member_points(design, 0, s).numpy().astype(np.float64)
+                err[name].append(np.abs(y[k, :, i] - cols["min_spacing_nm"][m]))
+    finally:
+        sur.geometry = keep
+    e = {k: np.concatenate(v) if v else np.zeros(0) for k, v in err.items()}
+    out = {"points": int(len(e["network"])),
+           **{f"{k}_mae_nm": float(v.mean()) if len(v) else math.nan for k, v in e.items()}}
+    out["geometry_better"] = bool(len(e["network"]) and out["geometry_mae_nm"] < out["network_mae_nm"])
+    return out
 
 
 COVERAGE = 0.95  # the calibrated 2 std cover this fraction of the members' held-out errors
@@ -257,18 +335,22 @@ def _load_member_checkpoint(out: Path, ckpt) -> SurrogateMLP:
 
 
 def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "runs/surrogate",
-                   extra_args: tuple = (), plots: int = 4, verify_designs: int = 5, workers: int | None = None) -> dict:
+                   extra_args: tuple = (), plots: int = 4, verify_designs: int = 5, workers: int | None = None,
+                   geometry: str | bool = "auto") -> dict:
     """The main job: :func:`fit_ensemble`, then the held-out metrics (:func:`evaluate`),
     the solver's verification of up to ``verify_designs`` held-out designs (stored in
     ``out/verify/``, reused by a rerun) and ``out/report`` (metrics.json, plots); returns
     the metrics."""
     t0 = time.perf_counter()
     out = Path(out)
-    sur, dm, info = fit_ensemble(config, members, out, extra_args)
+    sur, dm, info = fit_ensemble(config, members, out, extra_args, geometry=geometry)
     if not len(dm.splits["test"]):
         raise ValueError("the main job reports on held-out designs: test_fraction must be > 0")
     metrics = evaluate(sur, dm)
     metrics.update(members=members, **info)
+    metrics["min_spacing_source"] = {"source": "geometry" if sur.geometry is not None else "network",
+                                     "choice": sur.metadata.get("min_spacing_choice"),
+                                     **(sur.geometry.info if sur.geometry is not None else {})}
     ver = None
     if verify_designs:
         ids = dm.splits["test"][:verify_designs]
@@ -514,20 +596,23 @@ def speed(sur: Surrogate, repeats: int = 3) -> dict:
         lo_hi = [space.get(c, (0.8, 1.2)) for c in sur.design_parameters]
         return {c: lo + (hi - lo) * u[:, i] for i, (c, (lo, hi)) in enumerate(zip(sur.design_parameters, lo_hi))}
     res = {}
-    # a TP sweep per design: 1000 designs x 100 TPs
-    d = {k: v[:, None] for k, v in designs(1000).items()}
-    tp = np.linspace(0, 45, 100)
-    sur.predict({k: v[:10] for k, v in d.items()}, tp)  # warm-up
-    t = min(_timed(lambda: sur.predict(d, tp)) for _ in range(repeats))
-    res["sweep_predictions_per_s"] = round(1000 * 100 / t)
-    # one TP per design, every design different
-    d1 = designs(5000)
-    tp1 = rng.uniform(0, 45, 5000)
-    t = min(_timed(lambda: sur.predict(d1, tp1)) for _ in range(repeats))
-    res["unique_design_predictions_per_s"] = round(5000 / t)
-    d10k = designs(10000)
-    t = min(_timed(lambda: sur.boundaries(d10k)) for _ in range(repeats))
-    res["boundaries_designs_per_s"] = round(10000 / t)
+    lo, hi = sur.metadata.get("tp_range") or (0.0, 45.0)
+    with warnings.catch_warnings():  # (timing only: "up to N equilibria at one TP" on random designs is noise here)
+        warnings.simplefilter("ignore")
+        # a TP sweep per design: 1000 designs x 100 TPs
+        d = {k: v[:, None] for k, v in designs(1000).items()}
+        tp = np.linspace(lo, hi, 100)
+        sur.predict({k: v[:10] for k, v in d.items()}, tp)  # warm-up
+        t = min(_timed(lambda: sur.predict(d, tp)) for _ in range(repeats))
+        res["sweep_predictions_per_s"] = round(1000 * 100 / t)
+        # one TP per design, every design different
+        d1 = designs(5000)
+        tp1 = rng.uniform(lo, hi, 5000)
+        t = min(_timed(lambda: sur.predict(d1, tp1)) for _ in range(repeats))
+        res["unique_design_predictions_per_s"] = round(5000 / t)
+        d10k = designs(10000)
+        t = min(_timed(lambda: sur.boundaries(d10k)) for _ in range(repeats))
+        res["boundaries_designs_per_s"] = round(10000 / t)
     res["threads"] = torch.get_num_threads()
     return res
 

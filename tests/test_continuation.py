@@ -52,11 +52,11 @@ def test_model_problems_and_the_slider_problem_implement_the_contract():
     """Every method of the engine's contract (physics.arclength.ContinuationProblem) is
     there, on the closed-form model problems and on the slider's adapter."""
     from physics.arclength import ContinuationProblem
-    from physics.continuation import _SliderProblem
+    from physics.continuation import BranchProblem
 
     names = [n for n in vars(ContinuationProblem) if not n.startswith("_")]
     assert len(names) == 10
-    for impl in (type(spring_adhesion_problem()[0]), type(roll_mode_problem()), _SliderProblem):
+    for impl in (type(spring_adhesion_problem()[0]), type(roll_mode_problem()), BranchProblem):
         missing = [n for n in names if not callable(getattr(impl, n, None))]
         assert not missing, (impl.__name__, missing)
 
