@@ -434,7 +434,10 @@ class Surrogate:
           it raises an :class:`OutOfDomainWarning` (the answer is an extrapolation)
 
         with S = ``max_states`` and padding NaN (``branch`` -1, ``stable`` False); states are
-        ordered flying before contact and by s within a branch.  ``n_grid`` is the number of
+        ordered flying before contact and by s within a branch.  Where a TP has more states
+        than ``max_states`` (four in the bistable range of a slider whose contact branch ends
+        at a fold, e.g. on a skewed disk; or a network's wiggle) the stable ones are kept
+        first, with a warning.  ``n_grid`` is the number of
         grid positions per branch used to bracket the crossings.  With ``refine = 0`` (the
         default, fastest) the state is interpolated linearly from the grid's ensemble
         statistics; ``refine = n`` instead takes n regula-falsi steps on the model and
@@ -507,13 +510,21 @@ class Surrogate:
         qi, b, s_star, ys, ps = qi[order], b[order], s_star[order], ys[order], ps[order]
         counts = torch.bincount(qi, minlength=q)
         start = torch.cumsum(counts, 0) - counts
-        slot = torch.arange(len(qi)) - start[qi]
         if int(counts.max()) > max_states:
-            warnings.warn(f"up to {int(counts.max())} equilibria at one TP; keeping the first {max_states} "
-                          "(raise max_states)", stacklevel=3)
-        keep = slot < max_states
-        qi, b, s_star, slot, ys, ps = qi[keep], b[keep], s_star[keep], slot[keep], ys[keep], ps[keep]
-        out["n_states"] = torch.clamp(counts, max=max_states)
+            # keep the stable states first (a folded contact end gives four physical states in
+            # the bistable range: flying stable and unstable, contact unstable and stable), then
+            # the unstable ones in branch order
+            warnings.warn(f"up to {int(counts.max())} equilibria at one TP; keeping {max_states}, the stable "
+                          "ones first (raise max_states)", stacklevel=3)
+            pri = torch.argsort(qi * 8.0 + (ps < 0.5).float() * 4.0 + b * 2.0 + s_star, stable=True)
+            rank = torch.empty_like(pri)
+            rank[pri] = torch.arange(len(pri)) - start[qi[pri]]
+            keep = rank < max_states
+            qi, b, s_star, ys, ps = qi[keep], b[keep], s_star[keep], ys[keep], ps[keep]
+            counts = torch.bincount(qi, minlength=q)
+            start = torch.cumsum(counts, 0) - counts
+        slot = torch.arange(len(qi)) - start[qi]
+        out["n_states"] = counts
         out["branch"][qi, slot] = b
         out["s"][qi, slot] = s_star
         out["p_stable"][qi, slot] = ps

@@ -286,6 +286,20 @@ def test_tp_inversion_finds_every_branch_state(parabola):
     assert isinstance(t["s"], torch.Tensor) and t["n_states"].tolist() == [3]
 
 
+def test_more_states_than_max_states_keep_the_stable_ones(parabola):
+    """Reference: ParabolaEnsemble in closed form (lube = 1, TP = 30: flying s = 1/4 stable,
+    s = 3/4 unstable, contact s = 5/8 stable).  With room for two states the two stable ones
+    are kept (a user's bistable pair), in branch order, with a warning; before, the first two
+    in branch order were kept and the stable contact state was lost."""
+    design = {"lube_nm": np.ones(1), "steepness": np.ones(1)}
+    with pytest.warns(UserWarning, match="3 equilibria at one TP; keeping 2, the stable ones first"):
+        r = parabola.predict(design, tp_nm=np.array([30.0]), max_states=2, refine=3)
+    np.testing.assert_array_equal(r["n_states"], [2])
+    np.testing.assert_array_equal(r["branch"][0], [0, 1])
+    np.testing.assert_allclose(r["s"][0], [0.25, 0.625], atol=1e-5)
+    assert r["stable"][0].all()
+
+
 def test_stable_state_follows_flying_then_contact(parabola):
     """Reference: ParabolaEnsemble; rising from TP = 0 the slider stays on the flying branch
     (s < 1/2) up to the fold at TP = 40, then is on the contact branch (TP = 5 + 40 s)."""
