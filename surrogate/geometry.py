@@ -25,8 +25,6 @@ nearby attitudes, and records the largest errors (``info["check"]``).
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import torch
 
@@ -111,10 +109,9 @@ class SpacingGeometry:
         return d[:, list(design_parameters).index(self.scale_parameter)]
 
     # -- files ----------------------------------------------------------------------------
-    def to_bytes(self) -> bytes:
-        buf = io.BytesIO()
-        np.savez(buf, **{n: getattr(self, n) for n in _ARRAYS})
-        return buf.getvalue()
+    def arrays(self) -> dict:
+        """The arrays to store (:func:`surrogate.store.save_geometry`; back with :meth:`from_arrays`)."""
+        return {n: getattr(self, n) for n in _ARRAYS}
 
     @classmethod
     def from_arrays(cls, arrays: dict, record: dict) -> "SpacingGeometry":
@@ -196,28 +193,30 @@ class SpacingGeometry:
             return out
 
         keep = np.zeros(len(x), bool)
-        sample = rng.permutation(len(st["tp_nm"]))[:n_states]
-        for pitch, roll, tp, sc in ((st["pitch_urad"][sample], st["roll_urad"][sample], st["tp_nm"][sample],
-                                     scale_st[sample]), near(n_random)):
-            order = np.argsort(sc, kind="stable")  # chunks of few scales
-            for a in range(0, len(tp), 256):
-                k = order[a:a + 256]
-                g = gaps(pitch[k], roll[k], tp[k], sc[k])
-                keep |= (g <= g.min(1, keepdims=True) + tolerance_nm).any(0)
-        # add what fresh nearby attitudes find missing (the argmins of attitudes between the
-        # sampled ones), until a round finds nothing
-        for _ in range(refine_rounds):
-            pitch, roll, tp, sc = near(2000)
+
+        def add(pitch, roll, tp, sc, missed_only: bool) -> int:
+            """Keep the samples within the tolerance of the minimum at each attitude (with
+            ``missed_only``, at the attitudes whose minimum the kept ones miss); returns how
+            many attitudes added (chunks sorted by scale: few shapes each)."""
             order = np.argsort(sc, kind="stable")
-            missed = 0
+            added = 0
             for a in range(0, len(tp), 256):
                 k = order[a:a + 256]
                 g = gaps(pitch[k], roll[k], tp[k], sc[k])
                 best = g.min(1, keepdims=True)
-                bad = (np.where(keep, g, np.inf).min(1, keepdims=True) > best + tolerance_nm)[:, 0]
-                missed += int(bad.sum())
-                keep |= (g[bad] <= best[bad] + tolerance_nm).any(0)
-            if not missed:
+                sel = (np.where(keep, g, np.inf).min(1, keepdims=True) > best + tolerance_nm)[:, 0] if missed_only \
+                    else np.ones(len(k), bool)
+                added += int(sel.sum())
+                keep[:] |= (g[sel] <= best[sel] + tolerance_nm).any(0)
+            return added
+
+        sample = rng.permutation(len(st["tp_nm"]))[:n_states]
+        add(st["pitch_urad"][sample], st["roll_urad"][sample], st["tp_nm"][sample], scale_st[sample], False)
+        add(*near(n_random), False)
+        # then what fresh nearby attitudes find missing (the argmins of attitudes between the
+        # sampled ones), until a round finds nothing
+        for _ in range(refine_rounds):
+            if not add(*near(2000), True):
                 break
         idx = np.flatnonzero(keep)
         scales = _scale_grid(lambda v: shape(v, idx), lo, hi, tp_max) if varied else np.array([fixed])

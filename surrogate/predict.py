@@ -362,12 +362,16 @@ class Surrogate:
                                                   "roll_urad")}
         lo, hi = GEOMETRY_BLEND
         w = torch.clamp((hi - s) / (hi - lo), 0.0, 1.0)  # (U, M): 1 up to lo, 0 from hi
-        if not bool((w > 0).any()):
+        cols = torch.nonzero((w > 0).any(0))[:, 0]  # the positions it acts on (past the blend: none)
+        if not len(cols):
             return y
         y = y.clone()
-        geo = self.geometry.min_spacing(self.geometry.scale_of(self.design_parameters, d), y[..., i["tp_nm"]],
-                                        y[..., i["fh_transducer_nm"]], y[..., i["pitch_urad"]], y[..., i["roll_urad"]])
-        y[..., i["min_spacing_nm"]] = w * geo + (1 - w) * y[..., i["min_spacing_nm"]]
+        at = y[:, :, cols]
+        geo = self.geometry.min_spacing(self.geometry.scale_of(self.design_parameters, d), at[..., i["tp_nm"]],
+                                        at[..., i["fh_transducer_nm"]], at[..., i["pitch_urad"]],
+                                        at[..., i["roll_urad"]])
+        wc = w[:, cols]
+        y[:, :, cols, i["min_spacing_nm"]] = wc * geo + (1 - wc) * at[..., i["min_spacing_nm"]]
         return y
 
     def evaluate_points(self, designs: np.ndarray, branch: np.ndarray, s: np.ndarray) -> dict:

@@ -44,21 +44,22 @@ class ModelFileError(ValueError):
 
 
 # -- writing -------------------------------------------------------------------------------
-def save_member(member: MemberBase, path) -> None:
-    """The member's state dict as ``path`` (.npz, written atomically)."""
+def _save_npz(path, arrays: dict) -> None:
+    """Arrays as ``path`` (.npz, no objects, written atomically)."""
     from physics.files import atomic_target
 
-    arrays = {k: v.detach().cpu().numpy() for k, v in member.state_dict().items()}
     with atomic_target(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
 
 
+def save_member(member: MemberBase, path) -> None:
+    """The member's state dict as ``path`` (.npz, written atomically)."""
+    _save_npz(path, {k: v.detach().cpu().numpy() for k, v in member.state_dict().items()})
+
+
 def save_geometry(geometry, path) -> None:
     """A :class:`~surrogate.geometry.SpacingGeometry`'s arrays as ``path`` (.npz, atomic)."""
-    from physics.files import atomic_target
-
-    with atomic_target(path) as tmp, open(tmp, "wb") as f:
-        f.write(geometry.to_bytes())
+    _save_npz(path, geometry.arrays())
 
 
 def load_geometry(folder, record):

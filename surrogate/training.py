@@ -233,17 +233,13 @@ def geometry_choice(sur: Surrogate, dm: EquilibriumDataModule, geo) -> dict:
     "network_mae_nm", "geometry_mae_nm", "geometry_better"}.  (femto-six, skewed disk: the
     geometry is better; femto-small, unskewed, whose minimum never leaves the protrusion:
     the network.)"""
-    from surrogate.data import split_designs
     from surrogate.predict import GEOMETRY_BLEND
 
-    hp, cols = dm.hparams, dm.columns
-    members = len(sur.metadata.get("val_designs_by_member") or []) or 1
-    ids = np.unique(cols["design_id"])
+    cols = dm.columns
     err = {"network": [], "geometry": []}
     keep = sur.geometry
     try:
-        for k in range(members):
-            val = split_designs(ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]
+        for k, val in enumerate(sur.metadata["val_designs_by_member"]):
             m = (np.isin(cols["design_id"], val) & (cols["branch_contact"] < 0.5)
                  & (cols["branch_frac"] < GEOMETRY_BLEND[1]))
             if not m.any():
