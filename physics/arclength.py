@@ -32,6 +32,13 @@ import numpy as np
 State = TypeVar("State")
 
 
+def check_positive_numbers(pairs) -> None:
+    """ValueError naming the first (name, value) of ``pairs`` whose value is not a finite
+    number > 0 (a bool is not a number here)."""
+    for name, v in pairs:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+
 class ContinuationProblem(Protocol[State]):
     """What :func:`continue_branch` needs from a problem.  A *state* is whatever the
     problem uses to hold a solution (the slider: its Newton result and equilibrium)."""
@@ -106,10 +113,7 @@ class ContinuationSettings:
     max_corrector_iterations: int = 12
 
     def __post_init__(self):
-        for name in ("ds", "ds_min", "ds_max", "boundary_tol"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        check_positive_numbers((name, getattr(self, name)) for name in ("ds", "ds_min", "ds_max", "boundary_tol"))
         if not self.ds_min <= self.ds <= self.ds_max:
             raise ValueError(f"need ds_min <= ds <= ds_max, got ds_min={self.ds_min!r}, ds={self.ds!r}, "
                              f"ds_max={self.ds_max!r}")

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .arclength import Boundary
+from .arclength import Boundary, check_positive_numbers
 from .equilibrium import (
     NM,
     Equilibrium,
@@ -191,9 +191,7 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
 
     if toward not in (-1, 1):
         raise ValueError(f"toward must be -1 (a TP minimum) or +1 (a maximum), got {toward!r}")
-    for name, val in (("ds", ds), ("tol_nm", tol_nm)):
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not (math.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a positive number, got {val!r}")
+    check_positive_numbers((("ds", ds), ("tol_nm", tol_nm)))
     state = _start_state(case, start)
     model = case.model
     nm = H_REF / NM  # nm per scaled unit

@@ -40,6 +40,8 @@ from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
+from .arclength import check_positive_numbers
+
 State = TypeVar("State")
 
 
@@ -68,10 +70,8 @@ class FoldSettings:
     branch_max_radius: float = 0.4
 
     def __post_init__(self):
-        for name in ("tol", "radius", "fd_step", "max_radius", "branch_radius", "branch_max_radius"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        check_positive_numbers((name, getattr(self, name)) for name in ("tol", "radius", "fd_step", "max_radius",
+                                                                          "branch_radius", "branch_max_radius"))
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
 
@@ -299,9 +299,7 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
     settings = settings or FoldSettings()
     n = problem_at(mu0).n
     kind, free, rows = _subspace(n, mode)
-    for name, v in (("ds", ds), ("mu_scale", mu_scale), ("h", h)):
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    check_positive_numbers((("ds", ds), ("mu_scale", mu_scale), ("h", h)))
     if not (math.isfinite(mu0) and math.isfinite(mu_end)) or mu0 == mu_end:
         raise ValueError(f"mu0 and mu_end must be finite and differ, got {mu0!r}, {mu_end!r}")
     ds_min = ds / 64 if ds_min is None else ds_min
