@@ -24,6 +24,10 @@ Parquet files per finished design), and after the last design the consolidated
 version and provenance.  Parquet was chosen over HDF5 for its columnar, self-describing
 schema that pandas, polars, DuckDB and Spark read without this package.
 
+A Sobol dataset grows in place: the same space with a larger ``samples`` keeps the designs
+already traced (their ids and parts) and adds the rest
+(``test_sobol_dataset_grows_keeping_its_designs``); any other change of the space is refused.
+
 Guarantees (and the tests that show them, in ``tests/test_dataset.py`` and
 ``tests/test_dataset_faults.py``):
 
@@ -923,10 +927,22 @@ def _check_space_file(out: Path, space: DesignSpace) -> None:
             old = json.loads(spec.read_text(encoding="utf-8"))
         except ValueError as exc:
             raise DatasetError(f"{spec}: unreadable ({exc}); it records the dataset's design space") from None
-        if old != want:
-            raise DatasetError(f"{out} holds a dataset of a different design space; use another folder")
-    else:
-        atomic_write_text(spec, json.dumps(want, indent=1))
+        if old == want:
+            return
+        diff = sorted(k for k in set(old) | set(want) if old.get(k) != want.get(k))
+        grows = (diff == ["samples"] and want.get("sampler") == "sobol" and isinstance(old.get("samples"), int)
+                 and want["samples"] > old["samples"])
+        if grows and (out / "extra_designs.json").exists():
+            raise DatasetError(f"{out} holds extra designs numbered from {old['samples']}: its Sobol sample "
+                               f"cannot grow to {want['samples']} (generate the larger space into another folder)")
+        if not grows:
+            why = (" (a Sobol dataset can grow: more samples, everything else the same)"
+                   if diff == ["samples"] else "")
+            raise DatasetError(f"{out} holds a dataset of a different design space (differs in {diff}){why}; "
+                               "use another folder")
+    # a Sobol sequence's first n points do not depend on how many are drawn: the designs
+    # already traced keep their ids and are skipped, the new ones are added
+    atomic_write_text(spec, json.dumps(want, indent=1))
 
 
 def _fmt_failures(failed: dict, limit: int = 8) -> str:

@@ -437,3 +437,32 @@ def test_a_dataset_of_a_cml_slider_records_its_files(tmp_path, fake):
     _, _, meta = read_dataset(tmp_path / "out")
     rail = meta["slider"]["files"]["file"]
     assert rail["sha256"] == hashlib.sha256((folder / "rail.dat").read_bytes()).hexdigest()
+
+
+def test_sobol_dataset_grows_keeping_its_designs(tmp_path, fake):
+    """More samples of the same Sobol space: scipy's scrambled Sobol sequence gives the same
+    first points however many are drawn, so the traced designs keep their ids and parts
+    (not traced again) and only the new ones run.  Anything else that differs is refused,
+    naming what differs; so is growing a Latin hypercube (its points depend on n) or a
+    dataset with extra designs (numbered from the old sample count)."""
+    small, big = space(samples=2), space(samples=3)
+    assert [d["lube_nm"] for d in big.designs()[:2]] == [d["lube_nm"] for d in small.designs()]
+    generate(small, tmp_path, workers=1, progress=False)
+    before = stamps(tmp_path)
+    generate(big, tmp_path, workers=1, progress=False)
+    after = stamps(tmp_path)
+    assert {k: after[k] for k in before} == before and len(after) == len(before) + 2
+    check_complete(tmp_path, big)
+    assert json.loads((tmp_path / "space.json").read_text())["samples"] == 3
+    with pytest.raises(DatasetError, match=r"different design space \(differs in \['seed'\]\); use another"):
+        generate(space(samples=3, seed=9), tmp_path, workers=1, progress=False)
+    with pytest.raises(DatasetError, match=r"differs in \['samples'\]\) \(a Sobol dataset can grow"):
+        generate(small, tmp_path, workers=1, progress=False)  # fewer samples
+    lhs = tmp_path / "lhs"
+    generate(space(samples=2, sampler="lhs"), lhs, workers=1, progress=False)
+    with pytest.raises(DatasetError, match=r"differs in \['samples'\]"):
+        generate(space(samples=3, sampler="lhs"), lhs, workers=1, progress=False)
+    extra = tmp_path / "extra"
+    generate(small, extra, workers=1, progress=False, extra_designs=[{"lube_nm": 1.0}])
+    with pytest.raises(DatasetError, match="holds extra designs numbered from 2: its Sobol sample cannot grow to 3"):
+        generate(big, extra, workers=1, progress=False)
