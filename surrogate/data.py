@@ -48,17 +48,29 @@ from surrogate.landmarks import (
     landmark_transform,
 )
 
+# the change of stability is placed at least this fraction of the gap from either point
+# around it, so that each point keeps its own side of the landmark
+_CHANGE_MARGIN = 0.05
+
 
 def _change_arclength(arc, tp, stable, bound_tp=None):
-    """Arclength of the first change of stability along a branch (between the two points
-    around it, linear in TP when the boundary's TP is known), or None."""
+    """Arclength of the first change of stability along a branch, strictly between the two
+    points around it: linear in TP when the boundary's TP lies between theirs, else (a fold:
+    both points lie below its TP, and TP does not say where between them it is; no boundary
+    known) half-way; at least :data:`_CHANGE_MARGIN` of the gap from either point.  None if
+    the stability does not change.  (Snapped onto a point, as a fold always was before, the
+    point sat exactly at the landmark whatever its label: on femto-six the contact branch's
+    end, a fold at its low-TP end, fell on the trace's first point, so the end's position
+    0.05 went to the first stable point further on and 525 stable points lay below it.)"""
     ch = np.flatnonzero(np.diff(stable.astype(int)))
     if not len(ch):
         return None
     i = ch[0]
     w = 0.5
-    if bound_tp is not None and tp[i + 1] != tp[i]:
-        w = float(np.clip((bound_tp - tp[i]) / (tp[i + 1] - tp[i]), 0.0, 1.0))
+    lo, hi = sorted((tp[i], tp[i + 1]))
+    if bound_tp is not None and lo < hi and lo <= bound_tp <= hi:
+        w = float((bound_tp - tp[i]) / (tp[i + 1] - tp[i]))
+    w = min(max(w, _CHANGE_MARGIN), 1.0 - _CHANGE_MARGIN)
     return arc[i] + w * (arc[i + 1] - arc[i])
 
 
@@ -89,8 +101,8 @@ def add_branch_frac(pts: dict, bounds: dict | None = None) -> dict:
     and its top (1).  Aligning the landmarks makes the curves of different designs alike
     (the fold, where the flying branch turns back and loses stability, is always at 0.5),
     which is what lets a small MLP interpolate between designs.  ``bounds`` (the dataset's
-    boundaries) places a change of stability between its two points by its TP; without it,
-    half-way."""
+    boundaries) places a change of stability between its two points by its TP; at a fold
+    (where TP says nothing of the position) or without it, half-way (:func:`_change_arclength`)."""
     frac = np.zeros(len(pts["tp_nm"]))
     kind, arc, tp, stable = pts["branch_kind"], pts["arclength_nm"], pts["tp_nm"], pts["stable"].astype(bool)
 

@@ -175,3 +175,29 @@ def test_the_fold_law_is_kept_only_where_its_coefficient_is_fitted_well():
         m.fit_landmark_baseline(dn, lnj)
         c = m.landmarks_physical(torch.tensor([[1.0, 1.0]]))[0, j]
         assert bool(m.l_present[j]) is kept and bool(torch.isfinite(c)) is kept
+
+
+@pytest.mark.parametrize("name", ["femto-small", "femto-six"])
+def test_the_boundaries_positions_separate_the_stability_labels(name):
+    """Reference: the shipped datasets' own stability labels.  The branch coordinate puts
+    the flying branch's loss of stability at s = 0.5 and the contact branch's at s = 0.05
+    (surrogate.landmarks.FLYING_KNOTS, CONTACT_KNOTS), where the curves are pinned to
+    P(stable) = 1/2; every state must lie on its own side, none on the landmark.  (Before,
+    a fold snapped the landmark onto a state: every design had a state at exactly 0.5, and
+    on femto-six, whose contact branch ends at a fold at its low-TP end, 525 stable contact
+    states lay below 0.05.)  femto-six's design 25 regains stability on its flying branch
+    past the fold (the only stable flying states beyond 0.5)."""
+    from pathlib import Path
+
+    from surrogate.data import load_columns
+    from surrogate.landmarks import CONTACT_KNOTS, FLYING_KNOTS
+
+    pts, _, _ = load_columns(Path(__file__).resolve().parents[1] / "datasets" / name)
+    s, stable, fly = pts["branch_frac"], pts["stable"].astype(bool), pts["branch_kind"] == "flying"
+    again = fly & stable & (s > FLYING_KNOTS[1]) & (pts["design_id"] == 25) if name == "femto-six" else False
+    assert not np.any(fly & np.where(stable, s >= FLYING_KNOTS[1], s <= FLYING_KNOTS[1]) & ~again)
+    con, below = ~fly, s < CONTACT_KNOTS[1]
+    assert not np.any(con & np.isclose(s, CONTACT_KNOTS[1], rtol=0, atol=1e-12))
+    assert not np.any(con & stable & below)  # stable from the end up to the jump
+    assert not np.any(con & ~stable & ~below & (s < CONTACT_KNOTS[2]))
+    assert np.sum(fly & ~stable) > 100 and np.sum(con & ~stable & below) >= 32
