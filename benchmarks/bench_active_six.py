@@ -8,8 +8,8 @@ designs, against the number of solves.
 Pool-based, on the shipped six-parameter data (no solver runs, ~15 s on one core):
 the pool is ``datasets/femto-six-boundaries`` (256 designs, Sobol seed 2, each one
 boundaries-only solve), the test set per seed is a seeded random quarter of it (64, left
-out of the pool) plus all 128 designs of ``datasets/femto-six`` (an independent Sobol
-sample, seed 3, onsets from full traces): 192 held-out designs.  Three samplers choose
+out of the pool) plus all 256 designs of ``datasets/femto-six`` (an independent Sobol
+sample, seed 3, onsets from full traces): 320 held-out designs.  Three samplers choose
 which pool designs to "solve" (reveal), from the same first 32 of the pool in its Sobol
 order, 16 per round, up to 160 (``--max-solves``):
 

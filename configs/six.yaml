@@ -4,7 +4,12 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 600         # 300 stopped short: the training designs' own TP at s < 0.45 was 0.22 nm off (0.13 at 600), the stable state at even TPs 0.099 -> 0.074 nm
+  max_epochs: 300         # 256 traced designs: as many steps as 600 epochs of 128
+  # No early stopping, and the final weights: validation loss is mostly the stability BCE, which
+  # rises as the logits sharpen while every validation MAE still falls, so it stopped members at
+  # epochs 99-279 of the 600-epoch cosine schedule, at a high learning rate, with offsets the
+  # annealing removes (128 designs and the label fix of surrogate.data, member 2 on its own validation designs: roll 2.57 -> 0.23 urad,
+  # stable flying d* 0.093 -> 0.045 nm, the stable state at even TPs 0.072 -> 0.035 nm).
   check_val_every_n_epoch: 10
   log_every_n_steps: 10
   default_root_dir: runs/fit
@@ -12,16 +17,9 @@ trainer:
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        monitor: val_loss
-        mode: min
+        monitor: null     # the final weights, the cosine schedule run to its end: no early stopping (above)
         save_top_k: 1
-        save_last: false
-        filename: "best-{epoch:04d}-{val_loss:.5f}"
-    - class_path: lightning.pytorch.callbacks.EarlyStopping
-      init_args:
-        monitor: val_loss
-        mode: min
-        patience: 20          # validation checks, i.e. 20 x check_val_every_n_epoch epochs (10 stopped members while the training designs' fit still improved)
+        filename: "final-{epoch:04d}"
 model:
   hidden: 256             # wider than the 2-D default: 64 x 3 underfits six parameters (TP off 0.5-1 nm at the training designs' own positions; stable state at even TPs 0.17 nm, 128 x 4: 0.13, 256 x 4: 0.10, 512 x 4: 0.095 at 3x the prediction cost)
   layers: 4

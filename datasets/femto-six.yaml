@@ -1,5 +1,5 @@
 # Six-parameter traced dataset of femto-public on a rotating disk: the branches (flying,
-# contact up and down) of 128 designs of femto-six-boundaries' space, for the surrogate's
+# contact up and down) of 256 designs of femto-six-boundaries' space, for the surrogate's
 # branch network; the landmark head trains on the 256 designs of femto-six-boundaries.
 # See datasets/femto-six/README.md.  Regenerate:  python -m physics dataset datasets/femto-six.yaml
 name: femto-six
@@ -16,7 +16,7 @@ parameters:
   skew_deg:
     radius_mm: [17.0, 20.5, 24.0]
     skew_deg: [-6.0, 2.0, 10.0]
-samples: 128
+samples: 256
 sampler: sobol
 seed: 3
 grid: {nx: 81, ny: 61}

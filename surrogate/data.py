@@ -136,12 +136,32 @@ def add_branch_frac(pts: dict, bounds: dict | None = None) -> dict:
     return pts
 
 
+def _past_the_s(pts: dict) -> np.ndarray:
+    """The flying states a trace reached by going round an S-curve onto the contact branch:
+    those from where its stability changes a second time (unstable -> stable, at the fold
+    that ends the contact branch) on, in a design that has a contact branch, which holds
+    those states itself.  (femto-six: 4 of 256 designs, 234 states.  Kept on the flying
+    branch they taught the network a stable flying tail, which it gave a neighbouring design:
+    43 unstable states of one validation design predicted stable.)"""
+    drop = np.zeros(len(pts["tp_nm"]), bool)
+    kind, arc, stable = pts["branch_kind"], pts["arclength_nm"], pts["stable"].astype(bool)
+    contact = set(pts["design_id"][kind != "flying"].tolist())
+    for d in contact:
+        fly = np.flatnonzero((pts["design_id"] == d) & (kind == "flying"))
+        fly = fly[np.argsort(arc[fly])]
+        ch = np.flatnonzero(np.diff(stable[fly].astype(int)))
+        if len(ch) >= 2 and stable[fly[0]] and stable[fly[ch[1] + 1]]:
+            drop[fly[ch[1] + 1:]] = True
+    return drop
+
+
 def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
-    """Dataset columns with the derived ones added (numpy), boundaries and metadata."""
+    """Dataset columns with the derived ones added (numpy), boundaries and metadata.  The
+    flying states past an S-curve (:func:`_past_the_s`) are left out."""
     pts, bds, meta = read_dataset(path)
-    if only_converged:
-        keep = pts["converged"].astype(bool)
-        pts = {k: v[keep] for k, v in pts.items()}
+    keep = pts["converged"].astype(bool) if only_converged else np.ones(len(pts["tp_nm"]), bool)
+    keep &= ~_past_the_s(pts)
+    pts = {k: v[keep] for k, v in pts.items()}
     pts["branch_contact"] = np.isin(pts["branch_kind"], ("contact_up", "contact_down")).astype(float)
     frac = np.zeros(len(pts["tp_nm"]))
     for bid in np.unique(pts["branch_id"]):

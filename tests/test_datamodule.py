@@ -185,17 +185,25 @@ def test_the_boundaries_positions_separate_the_stability_labels(name):
     P(stable) = 1/2; every state must lie on its own side, none on the landmark.  (Before,
     a fold snapped the landmark onto a state: every design had a state at exactly 0.5, and
     on femto-six, whose contact branch ends at a fold at its low-TP end, 525 stable contact
-    states lay below 0.05.)  femto-six's design 25 regains stability on its flying branch
-    past the fold (the only stable flying states beyond 0.5)."""
+    states lay below 0.05.)  No stable flying state lies beyond 0.5: where the flying trace
+    regains stability at a second fold (the boundaries table says so; on femto-six at the
+    contact branch's end: the trace has gone round an S onto the contact branch) the states
+    from there on are left out (surrogate.data._past_the_s), and they are exactly those."""
     from pathlib import Path
 
-    from surrogate.data import load_columns
+    from physics.dataset import read_dataset
+    from surrogate.data import _past_the_s, load_columns
     from surrogate.landmarks import CONTACT_KNOTS, FLYING_KNOTS
 
-    pts, _, _ = load_columns(Path(__file__).resolve().parents[1] / "datasets" / name)
+    path = Path(__file__).resolve().parents[1] / "datasets" / name
+    pts, bds, _ = load_columns(path)
     s, stable, fly = pts["branch_frac"], pts["stable"].astype(bool), pts["branch_kind"] == "flying"
-    again = fly & stable & (s > FLYING_KNOTS[1]) & (pts["design_id"] == 25) if name == "femto-six" else False
-    assert not np.any(fly & np.where(stable, s >= FLYING_KNOTS[1], s <= FLYING_KNOTS[1]) & ~again)
+    assert not np.any(fly & np.where(stable, s >= FLYING_KNOTS[1], s <= FLYING_KNOTS[1]))
+    raw, _, _ = read_dataset(path)  # what was left out: the stable flying states after a regain
+    regain = set(bds["design_id"][(bds["branch_kind"] == "flying") & bds["stable_after"].astype(bool)].tolist())
+    assert set(np.unique(raw["design_id"][_past_the_s(raw)]).tolist()) == regain
+    assert len(raw["tp_nm"]) - len(pts["tp_nm"]) == _past_the_s(raw).sum() + (~raw["converged"].astype(bool)).sum()
+    assert len(regain) == (4 if name == "femto-six" else 0)
     con, below = ~fly, s < CONTACT_KNOTS[1]
     assert not np.any(con & np.isclose(s, CONTACT_KNOTS[1], rtol=0, atol=1e-12))
     assert not np.any(con & stable & below)  # stable from the end up to the jump

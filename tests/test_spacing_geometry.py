@@ -28,7 +28,7 @@ def six():
 
 
 def test_the_surface_minimum_at_the_datas_attitude_is_the_datas_d_star(six):
-    """Every state of femto-six (17,711; the candidates were chosen at 8,000 of them, 4,000
+    """Every state of femto-six (35,184; the candidates were chosen at 8,000 of them, 4,000
     nearby attitudes and the refinement's): d* from its TP, fh, pitch, roll and steepness equals the solver's to
     the shape table's 1e-3 nm (float32), including the states whose minimum is off the
     protrusion (d* more than 0.5 nm below the transducer's spacing: the kink)."""
