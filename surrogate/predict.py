@@ -510,7 +510,10 @@ class Surrogate:
             return out
         qi, b, s_star = torch.cat(found_q), torch.cat(found_b), torch.cat(found_s)
         ys, ps = torch.cat(found_y), torch.cat(found_p)
-        order = torch.argsort(qi * 4.0 + b * 2.0 + s_star, stable=True)  # by query, branch, s
+        # by query, branch, s: a stable sort on the integer key (query, branch) after one on s
+        # (a float key qi * 4 + b * 2 + s lost s's order past ~4e6 queries in float32)
+        order = torch.argsort(s_star, stable=True)
+        order = order[torch.argsort((qi * 2 + b)[order], stable=True)]
         qi, b, s_star, ys, ps = qi[order], b[order], s_star[order], ys[order], ps[order]
         counts = torch.bincount(qi, minlength=q)
         start = torch.cumsum(counts, 0) - counts
@@ -520,7 +523,7 @@ class Surrogate:
             # the unstable ones in branch order
             warnings.warn(f"up to {int(counts.max())} equilibria at one TP; keeping {max_states}, the stable "
                           "ones first (raise max_states)", stacklevel=3)
-            pri = torch.argsort(qi * 8.0 + (ps < 0.5).float() * 4.0 + b * 2.0 + s_star, stable=True)
+            pri = torch.argsort(qi * 2 + (ps < 0.5).long(), stable=True)  # (already by branch, s within each)
             rank = torch.empty_like(pri)
             rank[pri] = torch.arange(len(pri)) - start[qi[pri]]
             keep = rank < max_states
