@@ -159,8 +159,10 @@ def load_columns(path, only_converged: bool = True) -> tuple[dict, dict, dict]:
     """Dataset columns with the derived ones added (numpy), boundaries and metadata.  The
     flying states past an S-curve (:func:`_past_the_s`) are left out."""
     pts, bds, meta = read_dataset(path)
-    keep = pts["converged"].astype(bool) if only_converged else np.ones(len(pts["tp_nm"]), bool)
-    keep &= ~_past_the_s(pts)
+    if only_converged:
+        keep = pts["converged"].astype(bool)
+        pts = {k: v[keep] for k, v in pts.items()}
+    keep = ~_past_the_s(pts)  # (from the converged states' stability only)
     pts = {k: v[keep] for k, v in pts.items()}
     pts["branch_contact"] = np.isin(pts["branch_kind"], ("contact_up", "contact_down")).astype(float)
     frac = np.zeros(len(pts["tp_nm"]))

@@ -208,7 +208,7 @@ def spacing_geometry(dm: EquilibriumDataModule):
     candidates chosen at the attitudes of every design but the test designs (none, with a
     warning, when the targets lack the attitude or the slider cannot be loaded: then d* is
     the network's)."""
-    from surrogate.geometry import SpacingGeometry
+    from surrogate.geometry import SCALE_PARAMETER, SpacingGeometry
 
     missing = [t for t in GEOMETRY_TARGETS if t not in dm.targets]
     if missing:
@@ -217,7 +217,7 @@ def spacing_geometry(dm: EquilibriumDataModule):
     space = dm.meta.get("design_space")
     cols = dm.columns
     keep = ~dm.masks["test"]
-    names = [*GEOMETRY_TARGETS, "steepness"]
+    names = [*GEOMETRY_TARGETS, SCALE_PARAMETER]
     try:
         return SpacingGeometry.build(space, {k: cols[k][keep] for k in names if k in cols})
     except (OSError, ValueError, KeyError, TypeError) as exc:  # the slider's files gone, an old dataset
