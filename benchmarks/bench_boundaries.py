@@ -1,6 +1,6 @@
 """Boundaries-only datasets against traced ones (issue 16).
 
-    python benchmarks/bench_boundaries.py [--dataset datasets/femto-small] [--traces 2] [--workers 2]
+    python benchmarks/bench_boundaries.py [--dataset datasets/femto-small] [--traces 2] [--workers 2] [--samples N]
 
 1. Regenerates the design space of ``--dataset`` (a traced dataset: femto-small's 32
    designs) in ``mode: boundaries`` into a temporary folder and compares every design's
@@ -55,11 +55,16 @@ def main():
     ap.add_argument("--dataset", default="datasets/femto-small")
     ap.add_argument("--traces", type=int, default=2, help="designs traced again for the per-design trace cost")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--samples", type=int, default=None,
+                    help="N designs only (a Sobol sample: the dataset's first N)")
     args = ap.parse_args()
     space = DesignSpace(**read_metadata(args.dataset)["design_space"])
     bspace = dataclasses.replace(space, mode="boundaries")
     _, ref_bd, _ = read_dataset(args.dataset)
     ref = first_losses(ref_bd)
+    if args.samples is not None:  # (the ids are the sample's order)
+        bspace = dataclasses.replace(bspace, samples=args.samples)
+        ref = {k: v for k, v in ref.items() if k[0] < args.samples}
     recs = []
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()

@@ -541,7 +541,10 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     the end by :func:`physics.folds.locate_end`; a fold is accepted on the flying branch
     (d* > 0) inside the TP range, an end in solid contact (:func:`physics.continuation.below_onset`,
     as :func:`physics.locate_boundaries` asks) between the range's start and the onset,
-    each with the settings :data:`WARM_FOLD`.  An onset not accepted is
+    each with the settings :data:`WARM_FOLD`.  Where the neighbours' ends roll both ways
+    (:func:`warm_start`'s ``end_mirror``), the jump past the onset says which way this
+    design's contact branch rolls: the end is solved for from the fit on that side, and
+    accepted only if it rolls that way too (not the fold of the mirror-image sibling).  An onset not accepted is
     searched near the neighbour's (:meth:`physics.Case.locate`: chained solves up to 1 nm
     below it, the augmented system, the continuation if that fails), an end not accepted
     from the jump past the onset: on an asymmetric slider the contact branch walked to its
@@ -582,13 +585,29 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
         if r is not None:
             onset = (r.boundary(1),
                      f"fold solved for directly from design {src}'s in {r.effort}")
+    jump, jumped = None, False  # the contact state just past the onset, where the trace goes down from
+
+    def jump_past(on):
+        nonlocal jump, jumped
+        if not jumped:
+            jump, jumped = jump_case(case, on.point, on.tp_nm + JUMP_PAST_FOLD_NM), True
+            rec["solves"] += 1
+        return jump
+
     if onset is not None and warm.get("end") is not None:
         d_on = onset[0].min_spacing_nm
-        r = direct(locate_end, warm["end"], lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
-                   and below_onset(e, d_on))
+        st, side, which = warm["end"], None, ""
+        if warm.get("end_mirror") is not None and jump_past(onset[0]) is not None:
+            # neighbours' ends of both signs of roll (warm_start): this design's contact branch is
+            # on the jump's side; its mirror-image sibling has a fold too, 2-4 nm lower
+            side = np.sign(jump.roll_urad)
+            if np.sign(st.v[2]) != side:
+                st, which = warm["end_mirror"], " (from the neighbours whose end rolls as its jump does)"
+        r = direct(locate_end, st, lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
+                   and below_onset(e, d_on) and (side is None or np.sign(e.roll_urad) == side))
         if r is not None:
             end = (r.boundary(0),
-                   f"{r.kind} solved for directly from design {src}'s in {r.effort}")
+                   f"{r.kind} solved for directly from design {src}'s neighbourhood{which} in {r.effort}")
     searched_end = False  # the contact branch was followed down already
     if onset is None and (warm.get("onset") is not None or guesses is not None):  # chained, then solved for
         if guesses is not None:
@@ -630,8 +649,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
                 rec["points"].append(_failure_row(base, _branch_id(base["design_id"], "contact_down"), "contact_down",
                                                   tr.contact_down.message))
     if onset is not None and end is None and not searched_end:  # the trace's way: jump, down the contact branch
-        jump = jump_case(case, onset[0].point, onset[0].tp_nm + JUMP_PAST_FOLD_NM)
-        rec["solves"] += 1
+        jump_past(onset[0])
         # walked to its fold, then solved for (a symmetric slider's end is a branch point: followed as before)
         if jump is not None and not mirror_symmetric(case.model):
             d_on = onset[0].min_spacing_nm
@@ -1060,13 +1078,24 @@ def generate(space: DesignSpace | str | Path, out_dir, workers: int | None = Non
     return out
 
 
+# a roll below this (rad) counts as none: the end of a mirror-symmetric design (warm_start)
+MIRROR_ROLL_RAD = 1e-8
+
+
 def warm_start(finished: dict, u: np.ndarray) -> dict | None:
     """A warm start (:func:`locate_design`'s ``warm``) for the design at unit coordinates
     ``u`` from ``finished`` designs (design id -> (unit coordinates, states)): for each of the
     start, onset and end, the nearest finished design's solver state with its (h_te, pitch,
     roll, TP) predicted by a linear least-squares fit over the 2 (dims + 1) nearest designs
     that have it (the nearest's own when fewer than dims + 2 have it).  None without
-    finished designs."""
+    finished designs.
+
+    The end is fitted on each side of roll = 0 apart, and where the nearest designs hold
+    ends of both signs the other side's is ``end_mirror``: on a nearly mirror-symmetric
+    slider the contact branch's end is one of two mirror-image folds (roll of either sign),
+    the one met first going down in TP, and which one it is changes where the asymmetry (the
+    skew) changes sign, with a jump in roll -- a fit across it predicts a roll near 0, from
+    which the fold system finds neither."""
     if not finished:
         return None
     from .equilibrium import SolverState
@@ -1076,11 +1105,8 @@ def warm_start(finished: dict, u: np.ndarray) -> dict | None:
     order = np.argsort(np.sum((units - u) ** 2, axis=1), kind="stable")
     warm = {"design_id": ids[order[0]]}
     dims = len(u)
-    for key in ("start", "onset", "end"):
-        have = [k for k in order if finished[ids[k]][1].get(key) is not None]
-        if not have:
-            warm[key] = None
-            continue
+
+    def predicted(key, have):
         near = finished[ids[have[0]]][1][key]
         use = have[: 2 * (dims + 1)]
         if dims and len(use) >= dims + 2:
@@ -1088,7 +1114,22 @@ def warm_start(finished: dict, u: np.ndarray) -> dict | None:
             V = np.array([finished[ids[k]][1][key].v for k in use])
             coef, *_ = np.linalg.lstsq(A, V, rcond=None)
             near = SolverState(near.p, coef[0], near.shape)
-        warm[key] = near
+        return near
+
+    for key in ("start", "onset", "end"):
+        have = [k for k in order if finished[ids[k]][1].get(key) is not None]
+        if not have:
+            warm[key] = None
+            continue
+        warm[key] = predicted(key, have)
+        if key == "end":
+            roll = np.array([finished[ids[k]][1][key].v[2] for k in have])
+            side = np.where(np.abs(roll) > MIRROR_ROLL_RAD, np.sign(roll), 0.0)  # 0: a symmetric slider's end
+            near = side[: 2 * (dims + 1)]
+            if np.any(near > 0) and np.any(near < 0):  # both signs among the nearest: a fit on each side
+                first = near[near != 0][0]
+                warm["end"] = predicted(key, [k for k, sd in zip(have, side) if sd == first])
+                warm["end_mirror"] = predicted(key, [k for k, sd in zip(have, side) if sd == -first])
     return warm
 
 

@@ -76,6 +76,42 @@ def test_warm_start_is_the_linear_fit_of_the_neighbours():
     assert w["end"] is None and warm_start({}, u) is None
 
 
+def test_warm_start_fits_the_end_on_each_side_of_roll_zero():
+    """Reference: ends whose state is linear in the design on each side of u_0 = 0.5, with
+    roll jumping from +30 to -30 urad there (the mirror-image folds of a nearly symmetric
+    slider, as on femto-six's disk where the skew changes sign).  Near the jump the end is
+    fitted on the nearest's side alone and ``end_mirror`` on the other, each exact for its
+    side; a fit across the jump would predict a roll near 0.  Away from it (all the nearest on
+    one side) and for a symmetric slider's ends (roll 0) there is no ``end_mirror``."""
+    rng = np.random.default_rng(1)
+    a, B = np.array([1e-8, 1e-4, 3e-5, 8e-9]), rng.normal(size=(2, 4)) * 1e-9
+
+    def end_v(u, symmetric=False):
+        v = a + u @ B
+        if symmetric:
+            return np.r_[v[:2], 0.0, v[3]]
+        return v if u[0] < 0.5 else np.r_[v[:2], -v[2], v[3]]
+
+    for symmetric in (False, True):
+        finished = {}
+        for i, u in enumerate(np.c_[np.linspace(0.02, 0.98, 30), rng.random(30)]):
+            st = SolverState(np.ones(5), end_v(u, symmetric), (3, 3))
+            finished[i] = (u, {"design_id": i, "start": st, "onset": st, "end": st})
+        u = np.array([0.53, 0.5])
+        w = warm_start(finished, u)
+        if symmetric:
+            assert "end_mirror" not in w and w["end"].v[2] == 0.0
+            continue
+        positive = a + u @ B  # each side's linear law, extended to u
+        negative = np.r_[positive[:2], -positive[2], positive[3]]
+        nearest_side, other = (positive, negative) if finished[w["design_id"]][0][0] < 0.5 else (negative, positive)
+        np.testing.assert_allclose(w["end"].v, nearest_side, rtol=1e-9)
+        np.testing.assert_allclose(w["end_mirror"].v, other, rtol=1e-9)
+        far = warm_start(finished, np.array([0.95, 0.5]))
+        assert "end_mirror" not in far
+        np.testing.assert_allclose(far["end"].v, end_v(np.array([0.95, 0.5])), rtol=1e-9)
+
+
 def test_path_order_visits_every_design_once_nearest_first():
     u = np.array([[0.0], [0.9], [0.1], [0.5], [0.45]])
     assert path_order(u) == [0, 2, 4, 3, 1]
