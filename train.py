@@ -78,6 +78,11 @@ def main(argv=None) -> int:
               f"{bd['onset_tp_abs_error_mean_nm']:.3f} nm (max {bd['onset_tp_abs_error_max_nm']:.3f}), onset d* "
               f"{bd['onset_min_spacing_abs_error_mean_nm']:.4f} nm, end TP error "
               f"{bd['end_tp_abs_error_mean_nm']:.3f} nm")
+    if metrics.get("landmark_kinks"):
+        print("landmark baselines with a kink: " + "; ".join(
+            f"{k} along {v['parameter']} at {min(v['at']):.4g}-{max(v['at']):.4g} "
+            f"({v['members']} of {a.members} members)"
+            for k, v in metrics["landmark_kinks"].items()))
     if "verification" in metrics:
         v = metrics["verification"]
         print(f"verified with the solver: {v['designs']} designs, {v['flagged']} flagged; onset TP error before "

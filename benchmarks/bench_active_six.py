@@ -94,8 +94,8 @@ class PolyEnsemble:
         self.fits = []
         for _ in range(MEMBERS):
             keep = rng.permutation(len(x))[: max(2, int(round(KEEP * len(x))))]
-            self.fits.append(np.asarray(landmark_baseline((z[keep] - self.mean) / self.std, y[keep], max_degree)
-                                        ["l_poly"]))
+            fit = landmark_baseline((z[keep] - self.mean) / self.std, y[keep], max_degree, select=False)  # (plain LSQ)
+            self.fits.append(np.asarray(fit["l_poly"]))
         self.degree = max_degree
 
     def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

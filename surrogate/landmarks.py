@@ -35,6 +35,12 @@ LANDMARK_LOG = (True, False, True, False, False, False, False, False, False)
 FOLD_LAW_BAND = 0.05
 # the law is applied only where the head's baseline fits c to this fraction of its mean (rms)
 FOLD_LAW_MAX_RESIDUAL = 0.05
+# the baseline's robust fit (:func:`landmark_baseline`): residuals beyond this many robust
+# standard deviations count linearly (Huber), and its candidates are tried only with at least
+# this many designs per coefficient
+HUBER_THRESHOLD = 2.0
+KINK_MIN_DESIGNS_PER_TERM = 2
+SELECT_MARGIN = 0.05  # the cross-validated error a richer candidate must save
 # the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
 # polynomial baseline alone (a quadratic in the log design misses the shipped designs'
 # start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
@@ -104,13 +110,23 @@ def fold_coefficient(tp, ds, onset_tp: float, onset_ds: float) -> float:
     return float(u @ (np.asarray(ds, float) - onset_ds) / (u @ u)) if u @ u > 0 else float("nan")
 
 
+def _signed(name: str) -> bool:
+    """Whether design parameter ``name`` may take either sign (a skew angle: its feature is itself, not its log)."""
+    from physics.design import BY_NAME
+
+    return name in BY_NAME and BY_NAME[name].sign == "any"
+
+
+def design_value(name: str, feature: float) -> float:
+    """The value of design parameter ``name`` whose :func:`design_features` feature is ``feature``."""
+    return float(feature) if _signed(name) else float(np.exp(feature))
+
+
 def design_features(names, d):
     """The landmark head's design features (numpy or torch, (..., len(names))): the log of
     each parameter, but a signed one (``sign`` "any" in :data:`physics.design.PARAMETER_TABLE`:
     a skew angle) as it is."""
-    from physics.design import BY_NAME
-
-    signed = [n in BY_NAME and BY_NAME[n].sign == "any" for n in names]
+    signed = [_signed(n) for n in names]
     if isinstance(d, torch.Tensor):
         if not any(signed):
             return torch.log(d)
@@ -150,33 +166,139 @@ def poly_features(z, degree: int):
     return xp.stack(cols, -1)
 
 
-def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4) -> dict:
-    """Polynomial least-squares fit of each normalized landmark (columns of ``ln``, NaN =
-    none) over the normalized log design ``dn``: the highest degree <= ``max_degree`` with
-    no more terms (in the inputs that vary) than designs having that landmark (so 5 designs
-    of three parameters get a linear fit, 10 a full quadratic), a small ridge on all but the
-    constant (which also zeroes the terms of a constant input).  The landmark
-    head learns the residual.  Returns ``l_poly`` (n_terms(max_degree), n_landmarks) and
-    ``l_res`` (the residuals' RMS per landmark, the scale of the head's correction, at least
-    1e-3)."""
+def _lsq(f: np.ndarray, y: np.ndarray, ridge: float, wt: np.ndarray | None = None) -> np.ndarray:
+    """(Weighted) ridge least squares, no penalty on the first column (the constant)."""
+    fw = f if wt is None else f * wt[:, None]
+    pen = ridge * np.eye(f.shape[1])
+    pen[0, 0] = 0.0
+    return np.linalg.solve(fw.T @ f + pen, fw.T @ y)
+
+
+def _huber_fit(f: np.ndarray, y: np.ndarray, ridge: float, iterations: int = 15) -> tuple[np.ndarray, float]:
+    """Huber regression by iteratively reweighted least squares (threshold
+    :data:`HUBER_THRESHOLD` robust standard deviations of the residuals, from their median
+    absolute deviation): the coefficients and the Huber loss at them."""
+    wt = np.ones(len(y))
+    for _ in range(iterations):
+        w = _lsq(f, y, ridge, wt)
+        r = np.abs(f @ w - y)
+        k = HUBER_THRESHOLD * max(1.4826 * float(np.median(r)), 1e-9)
+        wt = np.minimum(1.0, k / np.maximum(r, 1e-300))
+    return w, float(np.sum(np.where(r < k, 0.5 * r**2, k * r - 0.5 * k * k)))
+
+
+def _kink_features(f: np.ndarray, dn: np.ndarray, axis: int, at: float) -> np.ndarray:
+    """The polynomial features ``f`` and the kink's: (1, z) |z_axis - at|."""
+    return np.concatenate([f, poly_features(dn, 1) * np.abs(dn[:, axis] - at)[:, None]], 1)
+
+
+def _find_kink(f: np.ndarray, dn: np.ndarray, y: np.ndarray, ridge: float) -> tuple[int, float]:
+    """The input axis and the place along it of the kink that fits ``y`` best (Huber loss,
+    :func:`_huber_fit`): 25 places from the 5th to the 95th percentile of each varying input,
+    refined by a bounded scalar search around the best."""
+    from scipy.optimize import minimize_scalar
+
+    best = (np.inf, 0, 0.0)
+    for j in np.flatnonzero(np.ptp(dn, axis=0) > 0):
+        grid = np.linspace(*np.quantile(dn[:, j], [0.05, 0.95]), 25)
+        loss = [_huber_fit(_kink_features(f, dn, j, c), y, ridge)[1] for c in grid]
+        i = int(np.argmin(loss))
+        r = minimize_scalar(lambda c: _huber_fit(_kink_features(f, dn, j, c), y, ridge)[1],  # noqa: B023
+                            bounds=(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]), method="bounded",
+                            options={"xatol": 1e-3})
+        if r.fun < best[0]:
+            best = (float(r.fun), int(j), float(r.x))
+    return best[1], best[2]
+
+
+def _cv_mae(f: np.ndarray, y: np.ndarray, robust: bool, ridge: float, folds: int = 5) -> float:
+    """Mean absolute error of the fit of ``y`` on the features ``f`` over ``folds``-fold cross-validation."""
+    err = np.empty(len(y))
+    for k in range(folds):
+        te = np.arange(len(y)) % folds == k
+        w = _huber_fit(f[~te], y[~te], ridge)[0] if robust else _lsq(f[~te], y[~te], ridge)
+        err[te] = np.abs(f[te] @ w - y[te])
+    return float(err.mean())
+
+
+def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4,
+                      select: bool = True) -> dict:
+    """The landmark head's baseline: per normalized landmark (columns of ``ln``, NaN = none)
+    a fit over the normalized log design ``dn``, in closed form.
+
+    * A polynomial of the highest degree <= ``max_degree`` with no more terms (in the inputs
+      that vary) than designs having that landmark (so 5 designs of three parameters get a
+      linear fit, 10 a full quadratic), with a small ridge on all but the constant (which
+      also zeroes the terms of a constant input): ordinary least squares.
+    * With ``select`` and enough designs (:data:`KINK_MIN_DESIGNS_PER_TERM` per coefficient),
+      two more candidates, each kept if its 5-fold cross-validated mean absolute error is
+      lower than the simpler one's by :data:`SELECT_MARGIN`: the polynomial by Huber
+      regression (a few designs of another regime -- the S-curve ends of femto-six -- no
+      longer pull the rest), and that plus a **kink**, (a + b . z) |z_j - c| for the input j
+      and place c that fit best (:func:`_find_kink`): the baseline is then the larger (or
+      smaller) of two smooth fits that meet along z_j = c.  A kink must also beat (by the
+      margin) the Huber fits of one and two degrees more, where the designs allow them: a
+      bend that more curvature fits as well is no kink (femto-small's onset, smooth in the
+      lubricant and the steepness, keeps its smooth fit: a quintic predicts it 7x better
+      than the kink).  That is the shape of a landmark
+      decided by the higher of two mirror-image folds, or by the lower of two corners: on a
+      mirror-symmetric slider whose skew changes sign across the disk (femto-six's radius),
+      the contact end's TP is V-shaped in the skew, and the flying state's minimum spacing
+      at TP = 0 switches trailing-edge corners (held out: end TP 0.69 -> 0.21 nm, start d*
+      0.131 -> 0.014 nm; ``benchmarks/landmark_kinks.py``).
+
+    Returns ``l_poly`` (n_terms(max_degree), n_landmarks), the kink's ``l_kink_axis`` (one-hot
+    (n_design, n_landmarks), zero where none), ``l_kink_at`` (n_landmarks) and ``l_kink_w``
+    ((1 + n_design, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls",
+    "huber" or "huber+kink: <input index> at <c>") and ``l_res`` (the residuals' RMS per
+    landmark, the scale of the head's correction, at least 1e-3)."""
     n_d = dn.shape[1]
     terms = poly_terms(n_d, max_degree)
-    w = np.zeros((len(terms), ln.shape[1]))
-    res = np.ones(ln.shape[1])
-    for j in range(ln.shape[1]):
+    n_l = ln.shape[1]
+    w = np.zeros((len(terms), n_l))
+    axis, at, kink_w = np.zeros((n_d, n_l)), np.zeros(n_l), np.zeros((n_d + 1, n_l))
+    res, fits = np.ones(n_l), ["none"] * n_l
+    for j in range(n_l):
         ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
         if not ok.any():
             continue
-        n_var = int(np.sum(np.ptp(dn[ok], axis=0) > 0))  # a constant input adds no information
+        z, y = dn[ok], ln[ok, j]
+        n_var = int(np.sum(np.ptp(z, axis=0) > 0))  # a constant input adds no information
         deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
         k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
-        f = poly_features(dn[ok], deg)
-        pen = ridge * np.eye(k)
-        pen[0, 0] = 0.0
-        w[:k, j] = np.linalg.solve(f.T @ f + pen, f.T @ ln[ok, j])
-        r = ln[ok, j] - f @ w[:k, j]
+        f = poly_features(z, deg)
+        coef, fits[j] = _lsq(f, y, ridge), "ls"
+        if select and ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, deg)) + n_var + 1):
+            ax, c = _find_kink(f, z, y, ridge)
+            scores = {"ls": _cv_mae(f, y, False, ridge), "huber": _cv_mae(f, y, True, ridge),
+                      "huber+kink": _cv_mae(_kink_features(f, z, ax, c), y, True, ridge)}
+            # a kink, not curvature: it must also beat the smooth fits of up to two degrees more
+            # where the designs allow them (those are not used: the degree stays the caller's)
+            up = [_cv_mae(poly_features(z, d), y, True, ridge) for d in (deg + 1, deg + 2)
+                  if len(poly_terms(n_var, d)) < 0.8 * ok.sum()]
+            if up and not scores["huber+kink"] < (1 - SELECT_MARGIN) * min(up):
+                scores["huber+kink"] = np.inf
+            for name in ("huber", "huber+kink"):  # the richer fit only where it predicts better by a margin
+                if scores[name] < (1 - SELECT_MARGIN) * scores[fits[j]]:
+                    fits[j] = name
+            if fits[j] == "huber":
+                coef = _huber_fit(f, y, ridge)[0]
+            elif fits[j] == "huber+kink":
+                full = _huber_fit(_kink_features(f, z, ax, c), y, ridge)[0]
+                coef, kink_w[:, j], axis[ax, j], at[j] = full[:k], full[k:], 1.0, c
+                fits[j] = f"huber+kink: input {ax} at {c:+.3f}"
+        w[:k, j] = coef
+        r = y - baseline_value(z, w[:, [j]], max_degree, axis[:, [j]], at[[j]], kink_w[:, [j]])[:, 0]
         res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
-    return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist()}
+    return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist(),
+            "l_kink_axis": axis.tolist(), "l_kink_at": at.tolist(), "l_kink_w": kink_w.tolist(), "l_fit": fits}
+
+
+def baseline_value(z, l_poly, degree: int, kink_axis, kink_at, kink_w):
+    """The baseline of :func:`landmark_baseline` at normalized log designs z (..., n_design)
+    (numpy or torch; the coefficients as arrays of the same kind, or stacked per member:
+    (K, ...) with z (K, N, n_design)): poly(z) l_poly + ((1, z) kink_w) |z kink_axis - kink_at|."""
+    return poly_features(z, degree) @ l_poly + (poly_features(z, 1) @ kink_w) * abs(z @ kink_axis - kink_at)
 
 
 # How each branch is pinned to the landmark head: per branch a list of pins, the boundary

@@ -19,7 +19,10 @@ design (degree up to ``landmark_degree``, quadratic once there are enough design
 in closed form to the member's training designs when training starts,
 :meth:`SurrogateMLP.fit_landmark_baseline`) plus a small MLP that learns its residual: the
 onset TP is close to quadratic in the log design, which a few designs pin down far better
-than an MLP alone.
+than an MLP alone.  Given enough designs, the baseline may instead be a robust (Huber) fit,
+with a kink where that predicts better under cross-validation
+(:func:`surrogate.landmarks.landmark_baseline`: a landmark set by the higher of two
+mirror-image folds is V-shaped where the slider's asymmetry changes sign).
 
 The networks themselves, and their evaluation, are plain PyTorch (:mod:`surrogate.networks`:
 :class:`~surrogate.networks.MemberBase`); this module adds the Lightning training.

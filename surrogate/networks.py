@@ -24,11 +24,17 @@ from surrogate.landmarks import (
     LANDMARK_LOG,
     LANDMARK_RESIDUAL,
     LANDMARKS,
+    baseline_value,
     design_features,
+    design_value,
     landmark_baseline,
-    poly_features,
     poly_terms,
 )
+
+# the landmark baseline's kinks (surrogate.landmarks.landmark_baseline), as buffers of these
+# shapes for n_design inputs and n_landmarks: one-hot input axis, place, coefficients
+_KINK_SHAPES = {"l_kink_axis": lambda n_d, n_l: (n_d, n_l), "l_kink_at": lambda n_d, n_l: (n_l,),
+                "l_kink_w": lambda n_d, n_l: (n_d + 1, n_l)}
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -94,6 +100,8 @@ class MemberBase:
             self.register_buffer(name, torch.ones(n))
         self.l_poly_degree = 0  # the polynomial baseline of the landmarks (none: a zero constant)
         self.register_buffer("l_poly", torch.zeros(1, n_l))
+        for name, shape in _KINK_SHAPES.items():  # its kinks (none: zeros)
+            self.register_buffer(name, torch.zeros(*shape(n_d, n_l)))
         if normalization is not None:
             self.set_normalization(normalization)
 
@@ -119,11 +127,15 @@ class MemberBase:
             self.l_poly_degree = int(norm["l_poly_degree"])
             self.l_poly = torch.tensor(norm["l_poly"], dtype=torch.float32)
             self.l_res.copy_(torch.tensor(norm["l_res"], dtype=torch.float32))
+        for k in _KINK_SHAPES:  # (normalizations from before the kinks have none)
+            if k in norm:
+                getattr(self, k).copy_(torch.tensor(norm[k], dtype=torch.float32))
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale);
-        # from before the sweep-end landmarks: every landmark has a learned residual
-        for k in ("l_poly", "l_res", "landmark_residual", "l_present"):
+        # from before the sweep-end landmarks: every landmark has a learned residual; from
+        # before the baseline's kinks: none
+        for k in ("l_poly", "l_res", "landmark_residual", "l_present", *_KINK_SHAPES):
             checkpoint["state_dict"].setdefault(k, getattr(self, k))
 
     def fit_landmark_baseline(self, dn, ln) -> None:
@@ -147,6 +159,21 @@ class MemberBase:
                 present[j] = False
                 norm["l_present"] = present
         self.set_normalization(norm)
+
+    def baseline_kinks(self) -> dict:
+        """The landmark baseline's kinks, in physical units: {landmark: (design parameter,
+        value)}, where the baseline is the larger (or smaller) of two smooth fits meeting at
+        that value of that parameter (:func:`~surrogate.landmarks.landmark_baseline`; e.g. the
+        disk radius where the skew, and so the slider's asymmetry, changes sign)."""
+        out = {}
+        for j, name in enumerate(self.landmark_names):
+            axis = self.l_kink_axis[:, j]
+            if not torch.any(self.l_kink_w[:, j] != 0):
+                continue
+            i = int(torch.argmax(axis.abs()))
+            z = float(self.l_kink_at[j] / axis[i]) * float(self.d_std[i]) + float(self.d_mean[i])
+            out[name] = (self.design_inputs[i], design_value(self.design_inputs[i], z))
+        return out
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -242,8 +269,10 @@ class StackedEnsemble(nn.Module):
         self.design_inputs, self.landmark_names = members[0].design_inputs, members[0].landmark_names
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
         self.register_buffer("l_present", torch.stack([m.l_present for m in members])[:, None, :])  # (K, 1, n)
-        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res"):
+        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res", "l_kink_at"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
+        for k in ("l_kink_axis", "l_kink_w"):
+            self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members]))  # (K, ., n_landmarks)
         self.l_poly_degree = max(m.l_poly_degree for m in members)
         n_terms = len(poly_terms(len(self.design_inputs), self.l_poly_degree))
         polys = [torch.cat([m.l_poly.detach(), torch.zeros(n_terms - len(m.l_poly), m.l_poly.shape[1])])
@@ -266,9 +295,11 @@ class StackedEnsemble(nn.Module):
 
 def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
     """The landmark head of a member or a stacked ensemble ``m`` (same attribute names):
-    normalized log design (..., n_design) -> normalized landmarks (..., n_landmarks), the polynomial
-    baseline plus the MLP's residual in units of the baseline's residual RMS."""
-    return poly_features(zn, m.l_poly_degree) @ m.l_poly + m.landmark_net(zn) * m.l_res
+    normalized log design (..., n_design) -> normalized landmarks (..., n_landmarks), the
+    baseline (polynomial and kinks, :func:`~surrogate.landmarks.baseline_value`) plus the
+    MLP's residual in units of the baseline's residual RMS."""
+    return (baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
+            + m.landmark_net(zn) * m.l_res)
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:

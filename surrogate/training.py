@@ -344,6 +344,7 @@ def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "r
         raise ValueError("the main job reports on held-out designs: test_fraction must be > 0")
     metrics = evaluate(sur, dm)
     metrics.update(members=members, **info)
+    metrics["landmark_kinks"] = kink_summary(sur.members)
     metrics["min_spacing_source"] = {"source": "geometry" if sur.geometry is not None else "network",
                                      "choice": sur.metadata.get("min_spacing_choice"),
                                      **(sur.geometry.info if sur.geometry is not None else {})}
@@ -368,6 +369,20 @@ def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "r
             metrics["verification"]["verified_vs_dataset_onset_tp_max_nm"] <= 2 * SOLVER_TOL_NM)
     atomic_write_text(report / "metrics.json", json.dumps(metrics, indent=2))
     return metrics
+
+
+def kink_summary(members) -> dict:
+    """Where the members' landmark baselines have a kink (:meth:`MemberBase.baseline_kinks`):
+    {landmark: {"parameter": name, "at": [value per member that has one], "members": count}}
+    (a landmark whose members put it along different parameters lists the most common)."""
+    per = [m.baseline_kinks() for m in members]
+    out = {}
+    for name in dict.fromkeys(k for kinks in per for k in kinks):
+        params = [kinks[name][0] for kinks in per if name in kinks]
+        p = max(set(params), key=params.count)
+        at = [kinks[name][1] for kinks in per if name in kinks and kinks[name][0] == p]
+        out[name] = {"parameter": p, "at": at, "members": len(at)}
+    return out
 
 
 def verification_metrics(ver, dm: EquilibriumDataModule, ids, sur: Surrogate, seconds: float) -> dict:

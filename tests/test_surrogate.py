@@ -121,11 +121,55 @@ def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
     np.testing.assert_allclose(poly_features(zt2, 2) @ np.asarray(c["l_poly"])[:, 0], quad(zt2), atol=1e-3)
 
 
+def test_landmark_baseline_finds_a_kink_and_sets_outliers_aside_but_keeps_a_smooth_fit_plain():
+    """Reference: closed forms.  A landmark that is the larger of two planes meeting along
+    z_2 = 0.3 (the contact end's TP on a mirror-symmetric slider, V-shaped in the skew), with
+    small noise and 4 % of the designs shifted far off (another regime, as femto-six's S-curve
+    ends), is fitted with its kink: the input and the place are found, and at new designs the
+    fit is within the noise, 10x better than the plain quadratic least squares.  A smooth
+    quadratic with the same noise keeps the plain fit, and so does a landmark with too few
+    designs to try the candidates on."""
+    from surrogate.landmarks import baseline_value, landmark_baseline
+
+    rng = np.random.default_rng(3)
+    z = rng.uniform(-1.7, 1.7, (300, 3))
+
+    def v_shape(z):
+        return 0.3 + 0.5 * z[:, 0] - 0.2 * z[:, 1] + 0.1 * z[:, 0] ** 2 + (0.8 + 0.1 * z[:, 1]) * np.abs(z[:, 2] - 0.3)
+
+    def smooth(z):
+        return 0.1 - 0.3 * z[:, 0] + 0.4 * z[:, 1] * z[:, 2] + 0.2 * z[:, 2] ** 2
+
+    ln = np.stack([v_shape(z), smooth(z)], 1) + rng.normal(0.0, 0.01, (300, 2))
+    ln[:12, 0] += 2.0  # the other regime
+    b = landmark_baseline(z, ln, max_degree=2)
+    assert b["l_fit"][0].startswith("huber+kink: input 2 at")
+    assert np.argmax(np.abs(b["l_kink_axis"])[:, 0]) == 2 and b["l_kink_at"][0] == pytest.approx(0.3, abs=0.02)
+    assert b["l_fit"][1] == "ls" and not np.any(np.array(b["l_kink_w"])[:, 1])
+    zt = rng.uniform(-1.5, 1.5, (200, 3))
+
+    def value(b):
+        return baseline_value(zt, *(np.array(b[k]) if k != "l_poly_degree" else b[k]
+                                    for k in ("l_poly", "l_poly_degree", "l_kink_axis", "l_kink_at", "l_kink_w")))
+
+    fit = value(b)
+    err_kink = np.abs(fit[:, 0] - v_shape(zt)).mean()
+    assert err_kink < 0.01
+    plain = landmark_baseline(z, ln, max_degree=2, select=False)
+    assert plain["l_fit"] == ["ls", "ls"] and not np.any(plain["l_kink_w"])
+    err_plain = np.abs(value(plain)[:, 0] - v_shape(zt)).mean()
+    assert err_plain > 10 * err_kink
+    np.testing.assert_allclose(fit[:, 1], smooth(zt), atol=0.01)
+    few = landmark_baseline(z[:20], ln[:20], max_degree=2)  # 20 designs < 2 x (10 + 4) coefficients
+    assert few["l_fit"] == ["ls", "ls"]
+
+
 def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
-    """Reference: the formula landmark = l_mean + l_std (poly(z) W + l_res MLP(z)), z the
-    normalized log design, log TP.  A fresh member's MLP outputs zero, so it is the
-    baseline alone; the stacked ensemble (members of different baseline degree) equals its
-    members one by one.  (Four landmarks, the boundaries only, as a checkpoint of the
+    """Reference: the formula landmark = l_mean + l_std (poly(z) W + ((1, z) W_k) |z_j - c|
+    + l_res MLP(z)), z the normalized log design, log TP.  A fresh member's MLP outputs zero,
+    so it is the baseline alone (with and without kinks); the stacked ensemble (members of
+    different baseline degree, one with kinks) equals its members one by one.  (Four
+    landmarks, the boundaries only, as a checkpoint of the
     version before the start and top landmarks has: such a member is built to fit.)"""
     from surrogate.landmarks import LANDMARK_LOG, poly_features
     from surrogate.model import StackedEnsemble
@@ -141,7 +185,15 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     expect = (poly_features(zn, 2) @ np.array(quad["l_poly"])) * np.array(nz["l_std"]) + np.array(nz["l_mean"])
     expect[:, list(LANDMARK_LOG[:4])] = np.exp(expect[:, list(LANDMARK_LOG[:4])])
     np.testing.assert_allclose(m.landmarks_physical(d).numpy(), expect, rtol=1e-5)
-    members = [_member(1, normalization=lin), m]
+    kink = {**lin, "l_kink_axis": [[0.0] * 4, [1.0, 0.0, 1.0, 0.0]], "l_kink_at": [0.0, 0.0, 0.3, 0.0],
+            "l_kink_w": rng.normal(size=(3, 4)).tolist()}  # kinks along the second input for landmarks 0 and 2
+    mk = _member(2, normalization=kink)
+    expect = (poly_features(zn, 1) @ np.array(lin["l_poly"]) + (poly_features(zn, 1) @ np.array(kink["l_kink_w"]))
+              * np.abs(zn[:, 1:2] * np.array([1.0, 0.0, 1.0, 0.0]) - np.array(kink["l_kink_at"])))
+    expect = expect * np.array(nz["l_std"]) + np.array(nz["l_mean"])
+    expect[:, list(LANDMARK_LOG[:4])] = np.exp(expect[:, list(LANDMARK_LOG[:4])])
+    np.testing.assert_allclose(mk.landmarks_physical(d).numpy(), expect, rtol=1e-5)
+    members = [_member(1, normalization=lin), m, mk]
     with torch.no_grad():  # a non-zero residual, so the MLP's share is checked too
         for mem in members:
             mem.landmark_net[-1].weight.normal_()

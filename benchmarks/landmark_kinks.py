@@ -1,0 +1,132 @@
+"""The landmark baseline's fits on held-out designs, and the kinks it finds (issue 17).
+
+    python benchmarks/landmark_kinks.py [--data datasets/femto-six] [--boundary-data datasets/femto-six-boundaries]
+                                        [--degree 3] [--out docs/kinks]
+
+For every landmark of the six-parameter set (the traced designs and the boundaries-only
+designs together, split as the surrogate's training splits them: its test designs held out),
+the held-out error of the baseline fitted three ways to the training and validation designs
+(:func:`surrogate.landmarks.landmark_baseline`): plain least squares (``select=False``, the
+baseline before kinks), and what the selection keeps (least squares, Huber, or Huber with a
+kink), with the designs of the S-curve regime (the contact end at d* > 0) counted apart.
+Writes ``end_tp_vs_skew.png``: the end TP less its smooth part (the fit's polynomial) against
+the skew, every design -- the V the kink follows -- and ``kinks.json``.  Seconds, no solver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from surrogate.data import EquilibriumDataModule
+from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, design_value, landmark_baseline
+
+
+def _value(b: dict, z: np.ndarray) -> np.ndarray:
+    return baseline_value(z, np.array(b["l_poly"]), b["l_poly_degree"], np.array(b["l_kink_axis"]),
+                          np.array(b["l_kink_at"]), np.array(b["l_kink_w"]))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="datasets/femto-six")
+    ap.add_argument("--boundary-data", default="datasets/femto-six-boundaries")
+    ap.add_argument("--degree", type=int, default=3, help="the baseline's degree (configs/six.yaml: 3)")
+    ap.add_argument("--out", default="docs/kinks")
+    a = ap.parse_args(argv)
+    dm = EquilibriumDataModule(path=a.data, boundary_data=a.boundary_data, val_fraction=0.15, test_fraction=0.15,
+                               seed=0)
+    dm.setup()
+    nz = dm.normalization
+    fit_d, fit_l = (np.concatenate([dm.landmarks[k][i].numpy().astype(np.float64) for k in ("train", "val")])
+                    for i in (0, 1))
+    test_d, test_l = (t.numpy().astype(np.float64) for t in dm.landmarks["test"])
+    l_mean, l_std = np.array(nz["l_mean"]), np.array(nz["l_std"])
+
+    def nm(v):  # normalized landmarks -> nm
+        v = v * l_std + l_mean
+        return np.where(np.array(LANDMARK_LOG), np.exp(v), v)
+
+    end_ds = LANDMARKS.index("end_min_spacing_nm")
+    s_curve = nm(test_l)[:, end_ds] > 0  # the S-curve designs' contact end (d* > 0)
+    fits = {name: landmark_baseline(fit_d, fit_l, a.degree, select=sel) for name, sel in (("plain", False),
+                                                                                          ("selected", True))}
+    report = {"designs": {"fit": len(fit_d), "held_out": len(test_d), "held_out_s_curve": int(s_curve.sum())},
+              "landmarks": {}}
+    print(f"{len(fit_d)} designs fitted, {len(test_d)} held out ({int(s_curve.sum())} of them S-curve ends)")
+    print("| landmark | plain least squares, mean (max) | selected, mean (max) | selected: S-curve designs aside "
+          "| fit |")
+    print("| --- | --- | --- | --- | --- |")
+    for j, name in enumerate(LANDMARKS):
+        ok = np.isfinite(test_l[:, j])
+        if not ok.any() or np.ptp(nm(fit_l)[np.isfinite(fit_l[:, j]), j]) == 0:
+            continue  # (the sweep's ends in TP: constants)
+        err = {k: np.abs(nm(_value(b, test_d))[:, j] - nm(test_l)[:, j]) for k, b in fits.items()}
+        kink = fits["selected"]["l_fit"][j]
+        row = {k: {"mean_nm": float(e[ok].mean()), "max_nm": float(e[ok].max())} for k, e in err.items()}
+        row["selected_regular"] = {"mean_nm": float(err["selected"][ok & ~s_curve].mean())}
+        axis = np.array(fits["selected"]["l_kink_axis"])[:, j]
+        if axis.any():
+            i = int(np.argmax(np.abs(axis)))
+            p = nz["design_inputs"][i]
+            at = design_value(p, fits["selected"]["l_kink_at"][j] * nz["d_std"][i] + nz["d_mean"][i])
+            row["kink"] = {"parameter": p, "at": at}
+            kink = f"Huber + kink along {p} at {at:.4g}"
+        row["fit"] = fits["selected"]["l_fit"][j]
+        report["landmarks"][name] = row
+        print(f"| {name} | {row['plain']['mean_nm']:.4f} ({row['plain']['max_nm']:.3f}) | "
+              f"{row['selected']['mean_nm']:.4f} ({row['selected']['max_nm']:.3f}) | "
+              f"{row['selected_regular']['mean_nm']:.4f} | {kink} |")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "kinks.json").write_text(json.dumps(report, indent=2))
+    if "skew_deg" in dm.landmark_columns or "radius_mm" in nz["design_inputs"]:
+        _plot(dm, fits["selected"], nm, out / "end_tp_vs_skew.png")
+
+
+def _plot(dm, b: dict, nm, path: Path) -> None:
+    """End TP less the fit's smooth part against the skew (from the dataset's skew table when
+    the radius is the design parameter), every design."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from physics.dataset import DesignSpace
+
+    lm = dm.landmark_columns
+    j = LANDMARKS.index("end_tp_nm")
+    space = DesignSpace(**dm.meta["design_space"])
+    table = space.parameters.get("skew_deg")
+    skew = (np.interp(lm["radius_mm"], table["radius_mm"], table["skew_deg"]) if isinstance(table, dict)
+            else lm["skew_deg"])
+    z = np.concatenate([dm.landmarks[k][0].numpy().astype(np.float64) for k in ("train", "val", "test")])
+    ids = np.concatenate([np.asarray(lm["design_id"])[np.isin(lm["design_id"], s)] for s in (
+        np.concatenate([dm.splits[k], dm.boundary_splits[k]]) for k in ("train", "val", "test"))])
+    order = np.array([np.flatnonzero(lm["design_id"] == i)[0] for i in ids])
+    smooth = dict(b, l_kink_w=np.zeros_like(np.array(b["l_kink_w"])))  # the polynomial part alone
+    true = np.array(lm["end_tp_nm"])[order]
+    poly = nm(_value(smooth, z))[:, j]
+    full = nm(_value(b, z))[:, j]
+    s_curve = np.array(lm["end_min_spacing_nm"])[order] > 0
+    k = np.argsort(skew[order])
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.scatter(skew[order][~s_curve], (true - poly)[~s_curve], s=6, label="designs (end TP less the fit's smooth part)")
+    ax.scatter(skew[order][s_curve], (true - poly)[s_curve], s=14, marker="x", color="C3",
+               label="S-curve designs (the end at d* > 0): left aside by the Huber fit")
+    ax.plot(skew[order][k], (full - poly)[k], ".", ms=2, color="k", label="the kink term of the fit")
+    ax.set_xlabel("skew (deg), from the radius")
+    ax.set_ylabel("end TP minus smooth part (nm)")
+    ax.set_ylim(-1.5, float(np.nanmax(true - poly)) + 1.0)
+    ax.set_title("femto-six: the contact end is V-shaped in the skew")
+    ax.legend(fontsize=7, loc="upper center", framealpha=0.9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
