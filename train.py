@@ -68,7 +68,8 @@ def main(argv=None) -> int:
     print(f"\nheld-out designs {te['designs']}: d* MAE {te['mae_min_spacing_nm']:.4f} nm "
           f"(through the TP inversion {te['inverted_mae_min_spacing_nm']:.4f} nm), "
           f"stability accuracy {100 * te['stability_accuracy']:.2f} % (at the query TP "
-          f"{100 * te['inverted_stability_accuracy']:.2f} %), onset TP error "
+          f"{100 * te['inverted_stability_accuracy']:.2f} %, at evenly spaced TPs "
+          f"{100 * te.get('uniform_tp_stability_accuracy', float('nan')):.2f} %), onset TP error "
           f"{bo['onset_tp_abs_error_mean_nm']:.3f} nm (max {bo['onset_tp_abs_error_max_nm']:.3f}), end TP error "
           f"{bo['end_tp_abs_error_mean_nm']:.3f} nm; {sp['sweep_predictions_per_s']:.3g} predictions/s (TP sweeps), "
           f"{sp['unique_design_predictions_per_s']:.3g}/s (one TP per design)")

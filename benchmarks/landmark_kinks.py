@@ -25,6 +25,11 @@ from surrogate.data import EquilibriumDataModule
 from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, design_value, landmark_baseline
 
 
+def _r(x) -> float:
+    """Four significant digits (the file does not change with the thread count's rounding)."""
+    return float(f"{float(x):.4g}")
+
+
 def _value(b: dict, z: np.ndarray) -> np.ndarray:
     return baseline_value(z, np.array(b["l_poly"]), b["l_poly_degree"], np.array(b["l_kink_axis"]),
                           np.array(b["l_kink_at"]), np.array(b["l_kink_w"]))
@@ -66,14 +71,14 @@ def main(argv=None) -> None:
             continue  # (the sweep's ends in TP: constants)
         err = {k: np.abs(nm(_value(b, test_d))[:, j] - nm(test_l)[:, j]) for k, b in fits.items()}
         kink = fits["selected"]["l_fit"][j]
-        row = {k: {"mean_nm": float(e[ok].mean()), "max_nm": float(e[ok].max())} for k, e in err.items()}
-        row["selected_regular"] = {"mean_nm": float(err["selected"][ok & ~s_curve].mean())}
+        row = {k: {"mean_nm": _r(e[ok].mean()), "max_nm": _r(e[ok].max())} for k, e in err.items()}
+        row["selected_regular"] = {"mean_nm": _r(err["selected"][ok & ~s_curve].mean())}
         axis = np.array(fits["selected"]["l_kink_axis"])[:, j]
         if axis.any():
             i = int(np.argmax(np.abs(axis)))
             p = nz["design_inputs"][i]
             at = design_value(p, fits["selected"]["l_kink_at"][j] * nz["d_std"][i] + nz["d_mean"][i])
-            row["kink"] = {"parameter": p, "at": at}
+            row["kink"] = {"parameter": p, "at": _r(at)}
             kink = f"Huber + kink along {p} at {at:.4g}"
         row["fit"] = fits["selected"]["l_fit"][j]
         report["landmarks"][name] = row
@@ -121,8 +126,8 @@ def _plot(dm, b: dict, nm, path: Path) -> None:
     ax.set_xlabel("skew (deg), from the radius")
     ax.set_ylabel("end TP minus smooth part (nm)")
     ax.set_ylim(-1.5, float(np.nanmax(true - poly)) + 1.0)
-    ax.set_title("femto-six: the contact end is V-shaped in the skew")
-    ax.legend(fontsize=7, loc="upper center", framealpha=0.9)
+    ax.set_title("femto-six: the contact end is V-shaped in the skew", pad=44)
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -473,6 +473,7 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
         np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m][q])[found].mean())
     res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable[q])[found].mean())
     res.update(_stable_state_errors(sur, dm, m))
+    res.update(_uniform_tp_stability(sur, cols, m))
     out = {split: res, "boundaries": boundary_errors(sur, dm, split), "speed": speed(sur)}
     if dm.boundary_splits is not None and len(dm.boundary_splits[split]):
         out["boundary_data"] = boundary_data_errors(sur, dm, split)
@@ -511,6 +512,41 @@ def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarra
 
 
 UNIFORM_TP_POINTS = 101
+
+
+def _uniform_tp_stability(sur: Surrogate, cols: dict, m: np.ndarray) -> dict:
+    """Stability as a user reads it at a TP: at :data:`UNIFORM_TP_POINTS` evenly spaced TPs
+    per held-out design (0 to its highest traced TP), whether the surrogate has a stable
+    flying state, and a stable contact state, where the solver does (a stable state of that
+    kind between two consecutive stable states of one traced branch).  Unlike the accuracy
+    at the data's states, which crowd at the boundaries where the traces bisect, this counts
+    each TP once: an onset or end off by dTP costs dTP / (the TP range)."""
+    right, n = {"flying": 0, "contact": 0}, 0
+    for d in np.unique(cols["design_id"][m]):
+        k = np.flatnonzero(m & (cols["design_id"] == d) & (cols["tp_nm"] >= 0))
+        if not len(k):
+            continue
+        tp = np.linspace(0.0, float(cols["tp_nm"][k].max()), UNIFORM_TP_POINTS)
+        truth = {"flying": np.zeros(len(tp), bool), "contact": np.zeros(len(tp), bool)}
+        for b in np.unique(cols["branch_id"][k]):
+            kb = k[cols["branch_id"][k] == b]
+            kb = kb[np.argsort(cols["branch_frac"][kb])]
+            st = cols["stable"][kb].astype(bool)
+            both = np.flatnonzero(st[:-1] & st[1:])  # stable between these two states
+            lo = np.minimum(cols["tp_nm"][kb][both], cols["tp_nm"][kb][both + 1])
+            hi = np.maximum(cols["tp_nm"][kb][both], cols["tp_nm"][kb][both + 1])
+            kind = "contact" if cols["branch_contact"][kb[0]] > 0.5 else "flying"
+            truth[kind] |= np.any((tp[:, None] >= lo) & (tp[:, None] <= hi), 1)
+        pred = sur.predict({c: np.full(len(tp), cols[c][k[0]]) for c in sur.design_parameters}, tp)
+        stable = pred["p_stable"] >= 0.5
+        for kind, b in (("flying", 0), ("contact", 1)):
+            right[kind] += int((np.any((pred["branch"] == b) & stable, 1) == truth[kind]).sum())
+        n += len(tp)
+    if not n:
+        return {}
+    return {"uniform_tp_points": n, "uniform_tp_flying_stability_accuracy": right["flying"] / n,
+            "uniform_tp_contact_stability_accuracy": right["contact"] / n,
+            "uniform_tp_stability_accuracy": (right["flying"] + right["contact"]) / (2 * n)}
 
 
 def _uniform_stable_state_errors(sur: Surrogate, cols: dict, m: np.ndarray, sel: np.ndarray, on: np.ndarray,
