@@ -521,13 +521,13 @@ def _uniform_tp_stability(sur: Surrogate, cols: dict, m: np.ndarray) -> dict:
     kind between two consecutive stable states of one traced branch).  Unlike the accuracy
     at the data's states, which crowd at the boundaries where the traces bisect, this counts
     each TP once: an onset or end off by dTP costs dTP / (the TP range)."""
-    right, n = {"flying": 0, "contact": 0}, 0
+    rows, grid, truth = [], [], {"flying": [], "contact": []}
     for d in np.unique(cols["design_id"][m]):
         k = np.flatnonzero(m & (cols["design_id"] == d) & (cols["tp_nm"] >= 0))
         if not len(k):
             continue
         tp = np.linspace(0.0, float(cols["tp_nm"][k].max()), UNIFORM_TP_POINTS)
-        truth = {"flying": np.zeros(len(tp), bool), "contact": np.zeros(len(tp), bool)}
+        covered = {"flying": np.zeros(len(tp), bool), "contact": np.zeros(len(tp), bool)}
         for b in np.unique(cols["branch_id"][k]):
             kb = k[cols["branch_id"][k] == b]
             kb = kb[np.argsort(cols["branch_frac"][kb])]
@@ -536,14 +536,19 @@ def _uniform_tp_stability(sur: Surrogate, cols: dict, m: np.ndarray) -> dict:
             lo = np.minimum(cols["tp_nm"][kb][both], cols["tp_nm"][kb][both + 1])
             hi = np.maximum(cols["tp_nm"][kb][both], cols["tp_nm"][kb][both + 1])
             kind = "contact" if cols["branch_contact"][kb[0]] > 0.5 else "flying"
-            truth[kind] |= np.any((tp[:, None] >= lo) & (tp[:, None] <= hi), 1)
-        pred = sur.predict({c: np.full(len(tp), cols[c][k[0]]) for c in sur.design_parameters}, tp)
-        stable = pred["p_stable"] >= 0.5
-        for kind, b in (("flying", 0), ("contact", 1)):
-            right[kind] += int((np.any((pred["branch"] == b) & stable, 1) == truth[kind]).sum())
-        n += len(tp)
-    if not n:
+            covered[kind] |= np.any((tp[:, None] >= lo) & (tp[:, None] <= hi), 1)
+        rows.append(np.full(len(tp), k[0]))
+        grid.append(tp)
+        for kind in truth:
+            truth[kind].append(covered[kind])
+    if not rows:
         return {}
+    rows, grid = np.concatenate(rows), np.concatenate(grid)
+    pred = sur.predict({c: cols[c][rows] for c in sur.design_parameters}, grid)  # every design at once
+    stable = pred["p_stable"] >= 0.5
+    n = len(grid)
+    right = {kind: int((np.any((pred["branch"] == b) & stable, 1) == np.concatenate(truth[kind])).sum())
+             for kind, b in (("flying", 0), ("contact", 1))}
     return {"uniform_tp_points": n, "uniform_tp_flying_stability_accuracy": right["flying"] / n,
             "uniform_tp_contact_stability_accuracy": right["contact"] / n,
             "uniform_tp_stability_accuracy": (right["flying"] + right["contact"]) / (2 * n)}
