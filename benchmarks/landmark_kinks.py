@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from surrogate.data import EquilibriumDataModule
-from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, design_value, landmark_baseline
+from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, kink_places, landmark_baseline
 
 
 def _r(x) -> float:
@@ -65,6 +65,8 @@ def main(argv=None) -> None:
     print("| landmark | plain least squares, mean (max) | selected, mean (max) | selected: S-curve designs aside "
           "| fit |")
     print("| --- | --- | --- | --- | --- |")
+    places = kink_places(nz["design_inputs"], fits["selected"]["l_kink_axis"], fits["selected"]["l_kink_at"],
+                         nz["d_mean"], nz["d_std"])
     for j, name in enumerate(LANDMARKS):
         ok = np.isfinite(test_l[:, j])
         if not ok.any() or np.ptp(nm(fit_l)[np.isfinite(fit_l[:, j]), j]) == 0:
@@ -73,11 +75,8 @@ def main(argv=None) -> None:
         kink = fits["selected"]["l_fit"][j]
         row = {k: {"mean_nm": _r(e[ok].mean()), "max_nm": _r(e[ok].max())} for k, e in err.items()}
         row["selected_regular"] = {"mean_nm": _r(err["selected"][ok & ~s_curve].mean())}
-        axis = np.array(fits["selected"]["l_kink_axis"])[:, j]
-        if axis.any():
-            i = int(np.argmax(np.abs(axis)))
-            p = nz["design_inputs"][i]
-            at = design_value(p, fits["selected"]["l_kink_at"][j] * nz["d_std"][i] + nz["d_mean"][i])
+        if j in places:
+            p, at = places[j]
             row["kink"] = {"parameter": p, "at": _r(at)}
             kink = f"Huber + kink along {p} at {at:.4g}"
         row["fit"] = fits["selected"]["l_fit"][j]

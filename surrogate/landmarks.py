@@ -122,6 +122,19 @@ def design_value(name: str, feature: float) -> float:
     return float(feature) if _signed(name) else float(np.exp(feature))
 
 
+def kink_places(names, kink_axis, kink_at, d_mean, d_std) -> dict:
+    """Where the baseline's kinks (:func:`landmark_baseline`'s ``l_kink_axis`` (n_design,
+    n_landmarks) and ``l_kink_at``, in the normalized features ``(feature - d_mean) / d_std``
+    of the design parameters ``names``) lie in physical units: {landmark column: (design
+    parameter, value)}, for the columns that have one."""
+    axis, at = np.asarray(kink_axis, float), np.asarray(kink_at, float)
+    out = {}
+    for j in np.flatnonzero(np.any(axis != 0, axis=0)):
+        i = int(np.argmax(np.abs(axis[:, j])))
+        out[int(j)] = (names[i], design_value(names[i], at[j] / axis[i, j] * d_std[i] + d_mean[i]))
+    return out
+
+
 def design_features(names, d):
     """The landmark head's design features (numpy or torch, (..., len(names))): the log of
     each parameter, but a signed one (``sign`` "any" in :data:`physics.design.PARAMETER_TABLE`:

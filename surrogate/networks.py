@@ -26,7 +26,7 @@ from surrogate.landmarks import (
     LANDMARKS,
     baseline_value,
     design_features,
-    design_value,
+    kink_places,
     landmark_baseline,
     poly_terms,
 )
@@ -165,15 +165,9 @@ class MemberBase:
         value)}, where the baseline is the larger (or smaller) of two smooth fits meeting at
         that value of that parameter (:func:`~surrogate.landmarks.landmark_baseline`; e.g. the
         disk radius where the skew, and so the slider's asymmetry, changes sign)."""
-        out = {}
-        for j, name in enumerate(self.landmark_names):
-            axis = self.l_kink_axis[:, j]
-            if not torch.any(self.l_kink_w[:, j] != 0):
-                continue
-            i = int(torch.argmax(axis.abs()))
-            z = float(self.l_kink_at[j] / axis[i]) * float(self.d_std[i]) + float(self.d_mean[i])
-            out[name] = (self.design_inputs[i], design_value(self.design_inputs[i], z))
-        return out
+        places = kink_places(self.design_inputs, *(b.detach().cpu().numpy() for b in (
+            self.l_kink_axis, self.l_kink_at, self.d_mean, self.d_std)))
+        return {self.landmark_names[j]: place for j, place in places.items()}
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
