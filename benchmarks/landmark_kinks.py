@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from surrogate.data import EquilibriumDataModule
-from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, kink_places, landmark_baseline
+from surrogate.landmarks import LANDMARK_LOG, LANDMARKS, baseline_value, design_features, kink_places, landmark_baseline
 
 
 def _r(x) -> float:
@@ -87,41 +87,45 @@ def main(argv=None) -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "kinks.json").write_text(json.dumps(report, indent=2))
-    if "skew_deg" in dm.landmark_columns or "radius_mm" in nz["design_inputs"]:
-        _plot(dm, fits["selected"], nm, out / "end_tp_vs_skew.png")
+    skew = _skew(dm)
+    if skew is not None:
+        _plot(dm, fits["selected"], nm, skew, out / "end_tp_vs_skew.png")
 
 
-def _plot(dm, b: dict, nm, path: Path) -> None:
-    """End TP less the fit's smooth part against the skew (from the dataset's skew table when
-    the radius is the design parameter), every design."""
+def _skew(dm):
+    """Each landmark row's skew (deg): the design parameter itself, or from the radius through the
+    design space's skew table; None if the space has neither."""
+    lm = dm.landmark_columns
+    if "skew_deg" in lm:
+        return np.asarray(lm["skew_deg"], float)
+    table = dm.meta["design_space"]["parameters"].get("skew_deg")
+    if isinstance(table, dict) and "radius_mm" in lm:
+        return np.interp(lm["radius_mm"], table["radius_mm"], table["skew_deg"])
+    return None
+
+
+def _plot(dm, b: dict, nm, skew: np.ndarray, path: Path) -> None:
+    """End TP less the fit's smooth part against the skew, every design (the landmark table's rows)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from physics.dataset import DesignSpace
-
-    lm = dm.landmark_columns
+    lm, nz = dm.landmark_columns, dm.normalization
+    names = nz["design_inputs"]
+    z = (design_features(names, np.stack([lm[p] for p in names], 1)) - nz["d_mean"]) / nz["d_std"]
     j = LANDMARKS.index("end_tp_nm")
-    space = DesignSpace(**dm.meta["design_space"])
-    table = space.parameters.get("skew_deg")
-    skew = (np.interp(lm["radius_mm"], table["radius_mm"], table["skew_deg"]) if isinstance(table, dict)
-            else lm["skew_deg"])
-    z = np.concatenate([dm.landmarks[k][0].numpy().astype(np.float64) for k in ("train", "val", "test")])
-    ids = np.concatenate([np.asarray(lm["design_id"])[np.isin(lm["design_id"], s)] for s in (
-        np.concatenate([dm.splits[k], dm.boundary_splits[k]]) for k in ("train", "val", "test"))])
-    order = np.array([np.flatnonzero(lm["design_id"] == i)[0] for i in ids])
     smooth = dict(b, l_kink_w=np.zeros_like(np.array(b["l_kink_w"])))  # the polynomial part alone
-    true = np.array(lm["end_tp_nm"])[order]
+    true = np.asarray(lm["end_tp_nm"], float)
     poly = nm(_value(smooth, z))[:, j]
     full = nm(_value(b, z))[:, j]
-    s_curve = np.array(lm["end_min_spacing_nm"])[order] > 0
-    k = np.argsort(skew[order])
+    s_curve = np.asarray(lm["end_min_spacing_nm"]) > 0
+    k = np.argsort(skew)
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    ax.scatter(skew[order][~s_curve], (true - poly)[~s_curve], s=6, label="designs (end TP less the fit's smooth part)")
-    ax.scatter(skew[order][s_curve], (true - poly)[s_curve], s=14, marker="x", color="C3",
+    ax.scatter(skew[~s_curve], (true - poly)[~s_curve], s=6, label="designs (end TP less the fit's smooth part)")
+    ax.scatter(skew[s_curve], (true - poly)[s_curve], s=14, marker="x", color="C3",
                label="S-curve designs (the end at d* > 0): left aside by the Huber fit")
-    ax.plot(skew[order][k], (full - poly)[k], ".", ms=2, color="k", label="the kink term of the fit")
+    ax.plot(skew[k], (full - poly)[k], ".", ms=2, color="k", label="the kink term of the fit")
     ax.set_xlabel("skew (deg), from the radius")
     ax.set_ylabel("end TP minus smooth part (nm)")
     ax.set_ylim(-1.5, float(np.nanmax(true - poly)) + 1.0)
