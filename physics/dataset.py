@@ -1125,9 +1125,9 @@ def warm_start(finished: dict, u: np.ndarray) -> dict | None:
         if key == "end":
             roll = np.array([finished[ids[k]][1][key].v[2] for k in have])
             side = np.where(np.abs(roll) > MIRROR_ROLL_RAD, np.sign(roll), 0.0)  # 0: a symmetric slider's end
-            near = side[: 2 * (dims + 1)]
-            if np.any(near > 0) and np.any(near < 0):  # both signs among the nearest: a fit on each side
-                first = near[near != 0][0]
+            nearest = side[: 2 * (dims + 1)]
+            if np.any(nearest > 0) and np.any(nearest < 0):  # both signs among the nearest: a fit on each side
+                first = nearest[nearest != 0][0]
                 warm["end"] = predicted(key, [k for k, sd in zip(have, side) if sd == first])
                 warm["end_mirror"] = predicted(key, [k for k, sd in zip(have, side) if sd == -first])
     return warm
