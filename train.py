@@ -84,6 +84,11 @@ def main(argv=None) -> int:
             f"{k} along {v['parameter']} at {min(v['at']):.4g}-{max(v['at']):.4g} "
             f"({v['members']} of {a.members} members)"
             for k, v in metrics["landmark_kinks"].items()))
+    if metrics.get("landmark_baselines"):
+        print("landmark heads: " + "; ".join(
+            f"{k} {', '.join(f'{f} ({n})' for f, n in v['fits'].items())}"
+            + (f", learned residual kept by {v['residual']} of {a.members}" if v["residual"] is not None else "")
+            for k, v in metrics["landmark_baselines"].items()))
     if "verification" in metrics:
         v = metrics["verification"]
         print(f"verified with the solver: {v['designs']} designs, {v['flagged']} flagged; onset TP error before "

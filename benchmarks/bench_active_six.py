@@ -27,11 +27,12 @@ order, 16 per round, up to 160 (``--max-solves``):
 The active samplers pick with :func:`surrogate.screen.spread_selection` (no near-duplicates
 in a batch).  The learner is the landmark head's closed-form part, the one that carries
 the six-parameter onset (:func:`surrogate.landmarks.landmark_baseline`: the polynomial
-in the log design of the highest degree the designs support, up to cubic; configs/six.yaml's
-baseline) of the onset's log TP and d*, as an ensemble of 5 fits, each on a random 85 % of the chosen designs
-(as each member of the surrogate's ensemble holds out its validation designs); mu and
-sigma are their mean and spread.  (The trained surrogate adds a small MLP residual and a
-branch network; retraining it per round would cost 5 minutes per point.)  A design whose
+in the log design of the highest degree the designs support, up to cubic: configs/six.yaml's
+baseline of session 17, least squares) of the onset's log TP and d*, as an ensemble of 5
+fits, each on a random 85 % of the chosen designs (as each member of the surrogate's
+ensemble holds out its validation designs); mu and sigma are their mean and spread.  (The
+trained surrogate adds a small MLP residual and a branch network; retraining it per round
+would cost 5 minutes per point.)  A design whose
 flying branch is still stable at 50 nm (3 of the pool's 256) is "solved" like any other
 (its solve says so) but gives the fit no onset; such held-out designs are left out of the
 d* screen (their lowest stable d* lies beyond the TP range).

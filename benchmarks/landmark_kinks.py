@@ -1,14 +1,15 @@
 """The landmark baseline's fits on held-out designs, and the kinks it finds (issue 17).
 
     python benchmarks/landmark_kinks.py [--data datasets/femto-six] [--boundary-data datasets/femto-six-boundaries]
-                                        [--degree 3] [--out docs/kinks]
+                                        [--degree 4] [--plain-degree 3] [--out docs/kinks]
 
 For every landmark of the six-parameter set (the traced designs and the boundaries-only
 designs together, split as the surrogate's training splits them: its test designs held out),
 the held-out error of the baseline fitted three ways to the training and validation designs
-(:func:`surrogate.landmarks.landmark_baseline`): plain least squares (``select=False``, the
-baseline before kinks), and what the selection keeps (least squares, Huber, or Huber with a
-kink), with the designs of the S-curve regime (the contact end at d* > 0) counted apart.
+(:func:`surrogate.landmarks.landmark_baseline`): plain least squares of ``--plain-degree``
+(``select=False``, the baseline before the selection: cubic), and what the selection keeps
+with ``--degree`` its cap (the degree, least squares or Huber, and a kink), with the designs
+of the S-curve regime (the contact end at d* > 0) counted apart.
 Writes ``end_tp_vs_skew.png``: the end TP less its smooth part (the fit's polynomial) against
 the skew, every design -- the V the kink follows -- and ``kinks.json``.  Seconds, no solver.
 """
@@ -39,7 +40,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default="datasets/femto-six")
     ap.add_argument("--boundary-data", default="datasets/femto-six-boundaries")
-    ap.add_argument("--degree", type=int, default=3, help="the baseline's degree (configs/six.yaml: 3)")
+    ap.add_argument("--degree", type=int, default=4, help="the selection's highest degree (configs/six.yaml: 4)")
+    ap.add_argument("--plain-degree", type=int, default=3, help="the plain least squares' degree (before: 3)")
     ap.add_argument("--out", default="docs/kinks")
     a = ap.parse_args(argv)
     dm = EquilibriumDataModule(path=a.data, boundary_data=a.boundary_data, val_fraction=0.15, test_fraction=0.15,
@@ -57,8 +59,8 @@ def main(argv=None) -> None:
 
     end_ds = LANDMARKS.index("end_min_spacing_nm")
     s_curve = nm(test_l)[:, end_ds] > 0  # the S-curve designs' contact end (d* > 0)
-    fits = {name: landmark_baseline(fit_d, fit_l, a.degree, select=sel) for name, sel in (("plain", False),
-                                                                                          ("selected", True))}
+    fits = {"plain": landmark_baseline(fit_d, fit_l, a.plain_degree, select=False),
+            "selected": landmark_baseline(fit_d, fit_l, a.degree, select=True)}
     report = {"designs": {"fit": len(fit_d), "held_out": len(test_d), "held_out_s_curve": int(s_curve.sum())},
               "landmarks": {}}
     print(f"{len(fit_d)} designs fitted, {len(test_d)} held out ({int(s_curve.sum())} of them S-curve ends)")
@@ -78,7 +80,7 @@ def main(argv=None) -> None:
         if j in places:
             p, at = places[j]
             row["kink"] = {"parameter": p, "at": _r(at)}
-            kink = f"Huber + kink along {p} at {at:.4g}"
+            kink = f"{kink.split('+')[0]}+ kink along {p} at {at:.4g}"
         row["fit"] = fits["selected"]["l_fit"][j]
         report["landmarks"][name] = row
         print(f"| {name} | {row['plain']['mean_nm']:.4f} ({row['plain']['max_nm']:.3f}) | "

@@ -34,7 +34,7 @@ model:
   landmark_hidden: 32     # the landmark head: log design -> onset / end (TP, d*)
   landmark_layers: 2
   landmark_weight: 1.0
-  landmark_degree: 2      # the landmark head's polynomial baseline in the log design (0: MLP only)
+  landmark_degree: 2      # the landmark head's polynomial baseline in the log design, its highest degree (0: MLP only; with enough designs the degree is chosen by cross-validation up to this cap: 4 made the trained onset 2x worse here)
 data:
   path: datasets/femto-small
   batch_size: 256

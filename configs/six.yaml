@@ -32,7 +32,7 @@ model:
   landmark_hidden: 32     # the landmark head: log design -> onset / end (TP, d*)
   landmark_layers: 2
   landmark_weight: 1.0
-  landmark_degree: 3      # cubic in 6 parameters: 84 terms from ~220 training designs (held-out onset TP 0.075 nm alone; quadratic 0.25)
+  landmark_degree: 4      # the cap: each landmark's degree is chosen by cross-validation (the onset TP: quartic, 210 terms from ~360 training designs, held-out 0.023 nm alone; cubic 0.046, quadratic 0.25)
 data:
   path: datasets/femto-six
   batch_size: 256

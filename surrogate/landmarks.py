@@ -234,6 +234,29 @@ def _cv_mae(f: np.ndarray, y: np.ndarray, robust: bool, ridge: float, folds: int
     return float(err.mean())
 
 
+# a cross-validated candidate fit may have at most this many terms per design
+_MAX_TERMS_PER_DESIGN = 0.8
+
+
+def _select_smooth(z: np.ndarray, y: np.ndarray, n_var: int, max_degree: int,
+                   ridge: float) -> tuple[int, bool, np.ndarray, float]:
+    """The smooth fit of :func:`landmark_baseline`'s selection: over the degrees 1 ..
+    ``max_degree`` that keep below :data:`_MAX_TERMS_PER_DESIGN` terms per design, least
+    squares then Huber at each, simplest first, a candidate replacing the one kept only if
+    its 5-fold cross-validated mean absolute error is lower by :data:`SELECT_MARGIN`.
+    Returns (degree, robust, its features, its error)."""
+    best = None
+    for d in range(1, max_degree + 1):
+        if d > 1 and not len(poly_terms(n_var, d)) < _MAX_TERMS_PER_DESIGN * len(y):
+            break
+        f = poly_features(z, d)
+        for robust in (False, True):
+            score = _cv_mae(f, y, robust, ridge)
+            if best is None or score < (1 - SELECT_MARGIN) * best[3]:
+                best = (d, robust, f, score)
+    return best
+
+
 def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4,
                       select: bool = True) -> dict:
     """The landmark head's baseline: per normalized landmark (columns of ``ln``, NaN = none)
@@ -243,17 +266,22 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
       that vary) than designs having that landmark (so 5 designs of three parameters get a
       linear fit, 10 a full quadratic), with a small ridge on all but the constant (which
       also zeroes the terms of a constant input): ordinary least squares.
-    * With ``select`` and enough designs (:data:`KINK_MIN_DESIGNS_PER_TERM` per coefficient),
-      two more candidates, each kept if its 5-fold cross-validated mean absolute error is
-      lower than the simpler one's by :data:`SELECT_MARGIN`: the polynomial by Huber
-      regression (a few designs of another regime -- the S-curve ends of femto-six -- no
-      longer pull the rest), and that plus a **kink**, (a + b . z) |z_j - c| for the input j
-      and place c that fit best (:func:`_find_kink`): the baseline is then the larger (or
-      smaller) of two smooth fits that meet along z_j = c.  A kink must also beat (by the
-      margin) the Huber fits of one and two degrees more, where the designs allow them: a
-      bend that more curvature fits as well is no kink (femto-small's onset, smooth in the
-      lubricant and the steepness, keeps its smooth fit: a quintic predicts it 7x better
-      than the kink).  That is the shape of a landmark
+    * With ``select`` and enough designs (:data:`KINK_MIN_DESIGNS_PER_TERM` per coefficient of
+      a linear fit with a kink), the fit is chosen by 5-fold cross-validated mean absolute
+      error instead (:func:`_select_smooth`): the **degree** (1 .. ``max_degree``, below
+      :data:`_MAX_TERMS_PER_DESIGN` terms per design) and least squares or Huber regression
+      (a few designs of another regime -- the S-curve ends of femto-six -- no longer pull
+      the rest), simplest first, a richer candidate kept only if it saves
+      :data:`SELECT_MARGIN` of the error (femto-six's onset TP: quartic, held out 0.046 ->
+      0.023 nm against the cubic Huber fit; with ``max_degree`` the cap).  Then, where the
+      designs allow (:data:`KINK_MIN_DESIGNS_PER_TERM` per coefficient), that plus a
+      **kink**, (a + b . z) |z_j - c| for the input j and place c that fit best
+      (:func:`_find_kink`): the baseline is then the larger (or smaller) of two smooth fits
+      that meet along z_j = c.  A kink must beat (by the margin) the smooth fit chosen and
+      the Huber fits of one and two degrees more, where the designs allow them: a bend that
+      more curvature fits as well is no kink (femto-small's onset, smooth in the lubricant
+      and the steepness, keeps its smooth fit: a quintic predicts it 7x better than the
+      kink).  That is the shape of a landmark
       decided by the higher of two mirror-image folds, or by the lower of two corners: on a
       mirror-symmetric slider whose skew changes sign across the disk (femto-six's radius),
       the contact end's TP is V-shaped in the skew, and the flying state's minimum spacing
@@ -262,8 +290,9 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
 
     Returns ``l_poly`` (n_terms(max_degree), n_landmarks), the kink's ``l_kink_axis`` (one-hot
     (n_design, n_landmarks), zero where none), ``l_kink_at`` (n_landmarks) and ``l_kink_w``
-    ((1 + n_design, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls",
-    "huber" or "huber+kink: <input index> at <c>") and ``l_res`` (the residuals' RMS per
+    ((1 + n_design, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls"
+    (the plain fit), "ls degree <d>", "huber degree <d>" or "huber degree <d>+kink: input
+    <index> at <c>") and ``l_res`` (the residuals' RMS per
     landmark, the scale of the head's correction, at least 1e-3)."""
     n_d = dn.shape[1]
     terms = poly_terms(n_d, max_degree)
@@ -277,30 +306,26 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
             continue
         z, y = dn[ok], ln[ok, j]
         n_var = int(np.sum(np.ptp(z, axis=0) > 0))  # a constant input adds no information
-        deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
-        k = len(poly_terms(n_d, deg))  # poly_terms lists lower degrees first
-        f = poly_features(z, deg)
-        coef, fits[j] = _lsq(f, y, ridge), "ls"
-        if select and ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, deg)) + n_var + 1):
-            ax, c = _find_kink(f, z, y, ridge)
-            scores = {"ls": _cv_mae(f, y, False, ridge), "huber": _cv_mae(f, y, True, ridge),
-                      "huber+kink": _cv_mae(_kink_features(f, z, ax, c), y, True, ridge)}
-            # a kink, not curvature: it must also beat the smooth fits of up to two degrees more
-            # where the designs allow them (those are not used: the degree stays the caller's)
-            up = [_cv_mae(poly_features(z, d), y, True, ridge) for d in (deg + 1, deg + 2)
-                  if len(poly_terms(n_var, d)) < 0.8 * ok.sum()]
-            if up and not scores["huber+kink"] < (1 - SELECT_MARGIN) * min(up):
-                scores["huber+kink"] = np.inf
-            for name in ("huber", "huber+kink"):  # the richer fit only where it predicts better by a margin
-                if scores[name] < (1 - SELECT_MARGIN) * scores[fits[j]]:
-                    fits[j] = name
-            if fits[j] == "huber":
-                coef = _huber_fit(f, y, ridge)[0]
-            elif fits[j] == "huber+kink":
-                full = _huber_fit(_kink_features(f, z, ax, c), y, ridge)[0]
-                coef, kink_w[:, j], axis[ax, j], at[j] = full[:k], full[k:], 1.0, c
-                fits[j] = f"huber+kink: input {ax} at {c:+.3f}"
-        w[:k, j] = coef
+        if not (select and ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, 1)) + n_var + 1)):
+            deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
+            f = poly_features(z, deg)
+            coef, fits[j] = _lsq(f, y, ridge), "ls"
+        else:
+            deg, robust, f, score = _select_smooth(z, y, n_var, max_degree, ridge)
+            coef = _huber_fit(f, y, ridge)[0] if robust else _lsq(f, y, ridge)
+            fits[j] = f"{'huber' if robust else 'ls'} degree {deg}"
+            if ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, deg)) + n_var + 1):
+                ax, c = _find_kink(f, z, y, ridge)
+                kinked = _cv_mae(_kink_features(f, z, ax, c), y, True, ridge)
+                # a kink, not curvature: it must beat the smooth fit chosen and the smooth fits of
+                # up to two degrees more where the designs allow them (those are not used)
+                smooth = [score] + [_cv_mae(poly_features(z, d), y, True, ridge) for d in (deg + 1, deg + 2)
+                                    if len(poly_terms(n_var, d)) < _MAX_TERMS_PER_DESIGN * ok.sum()]
+                if kinked < (1 - SELECT_MARGIN) * min(smooth):
+                    full = _huber_fit(_kink_features(f, z, ax, c), y, ridge)[0]
+                    coef, kink_w[:, j], axis[ax, j], at[j] = full[:f.shape[1]], full[f.shape[1]:], 1.0, c
+                    fits[j] = f"huber degree {deg}+kink: input {ax} at {c:+.3f}"
+        w[:len(coef), j] = coef  # (poly_terms lists lower degrees first)
         r = y - baseline_value(z, w[:, [j]], max_degree, axis[:, [j]], at[[j]], kink_w[:, [j]])[:, 0]
         res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
     return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist(),

@@ -263,7 +263,8 @@ class StackedEnsemble(nn.Module):
         self.design_inputs, self.landmark_names = members[0].design_inputs, members[0].landmark_names
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
         self.register_buffer("l_present", torch.stack([m.l_present for m in members])[:, None, :])  # (K, 1, n)
-        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res", "l_kink_at"):
+        for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res", "l_kink_at",
+                  "landmark_residual"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members])[:, None, :])  # (K, 1, n)
         for k in ("l_kink_axis", "l_kink_w"):
             self.register_buffer(k, torch.stack([getattr(m, k).detach() for m in members]))  # (K, ., n_landmarks)
@@ -291,9 +292,10 @@ def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
     """The landmark head of a member or a stacked ensemble ``m`` (same attribute names):
     normalized log design (..., n_design) -> normalized landmarks (..., n_landmarks), the
     baseline (polynomial and kinks, :func:`~surrogate.landmarks.baseline_value`) plus the
-    MLP's residual in units of the baseline's residual RMS."""
+    MLP's residual in units of the baseline's residual RMS, where the member keeps one
+    (``landmark_residual``: :func:`surrogate.training.choose_landmark_residuals`)."""
     return (baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
-            + m.landmark_net(zn) * m.l_res)
+            + m.landmark_net(zn) * m.l_res * m.landmark_residual)
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:

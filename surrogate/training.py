@@ -24,7 +24,7 @@ from lightning.pytorch.cli import LightningCLI
 
 from physics.files import atomic_write_text
 from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
-from surrogate.landmarks import first_loss_row
+from surrogate.landmarks import LANDMARK_RESIDUAL, first_loss_row
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure
 from surrogate.predict import Surrogate
@@ -185,7 +185,9 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
     dm = cli.datamodule
     dm.setup()
     loaded = [_load_member_checkpoint(out, p) for p in ckpts]
-    sur = Surrogate.from_members(loaded, {**_metadata(dm, config, ckpts), "val_designs_by_member": val_designs})
+    residuals = choose_landmark_residuals(loaded, dm)
+    sur = Surrogate.from_members(loaded, {**_metadata(dm, config, ckpts), "val_designs_by_member": val_designs,
+                                          "landmark_residual_kept": residuals})
     if geometry in ("auto", "geometry", True):
         geo = spacing_geometry(dm)
         if geo is not None:
@@ -203,26 +205,29 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
 GEOMETRY_TARGETS = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
 
 
-def spacing_geometry(dm: EquilibriumDataModule):
+def spacing_geometry(dm: EquilibriumDataModule, rows: np.ndarray | None = None, warn: bool = True):
     """The :class:`~surrogate.geometry.SpacingGeometry` of the DataModule's slider, its
-    candidates chosen at the attitudes of every design but the test designs (none, with a
-    warning, when the targets lack the attitude or the slider cannot be loaded: then d* is
-    the network's)."""
+    candidates chosen at the attitudes of the points ``rows`` (a mask; default: every design
+    but the test designs, for d* from the predicted attitude: the targets must have it).
+    None, with a warning (``warn``), when the attitude is missing or the slider cannot be
+    loaded: then d* is the network's."""
     from surrogate.geometry import SCALE_PARAMETER, SpacingGeometry
 
-    missing = [t for t in GEOMETRY_TARGETS if t not in dm.targets]
+    missing = [t for t in GEOMETRY_TARGETS if t not in (dm.targets if rows is None else dm.columns)]
     if missing:
-        warnings.warn(f"d* from the network: the targets lack {missing} for d* from the attitude", stacklevel=2)
+        if warn:
+            warnings.warn(f"d* from the network: the targets lack {missing} for d* from the attitude", stacklevel=2)
         return None
     space = dm.meta.get("design_space")
     cols = dm.columns
-    keep = ~dm.masks["test"]
+    keep = ~dm.masks["test"] if rows is None else rows
     names = [*GEOMETRY_TARGETS, SCALE_PARAMETER]
     try:
         return SpacingGeometry.build(space, {k: cols[k][keep] for k in names if k in cols})
     except (OSError, ValueError, KeyError, TypeError) as exc:  # the slider's files gone, an old dataset
-        warnings.warn(f"d* from the network: the slider's surface could not be built ({type(exc).__name__}: {exc})",
-                      stacklevel=2)
+        if warn:
+            warnings.warn(f"d* from the network: the slider's surface could not be built "
+                          f"({type(exc).__name__}: {exc})", stacklevel=2)
         return None
 
 
@@ -263,6 +268,54 @@ def geometry_choice(sur: Surrogate, dm: EquilibriumDataModule, geo) -> dict:
 COVERAGE = 0.95  # the calibrated 2 std cover this fraction of the members' held-out errors
 
 
+def member_val_designs(dm: EquilibriumDataModule, k: int) -> np.ndarray:
+    """The validation designs of ensemble member ``k`` (``--data.val_seed=k``): of the main
+    dataset and of its boundaries dataset, if any."""
+    from surrogate.data import split_designs
+
+    hp, lm = dm.hparams, dm.landmark_columns
+    main_ids = np.unique(dm.columns["design_id"])
+    extra_ids = np.setdiff1d(lm["design_id"], main_ids)
+    val = split_designs(main_ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]
+    if len(extra_ids):
+        val = np.concatenate([val, split_designs(extra_ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]])
+    return val
+
+
+def choose_landmark_residuals(members: list, dm: EquilibriumDataModule) -> dict:
+    """Keep each member's learned landmark residual (the landmark head's MLP,
+    :data:`~surrogate.landmarks.LANDMARK_RESIDUAL`) only for the landmarks where it lowers
+    the mean absolute error on the member's own validation designs (in the fitted space:
+    log TP, d*); elsewhere the member's landmark is its baseline alone (its
+    ``landmark_residual`` flag is cleared, in place).  The MLP learns the residual by least
+    squares, where the baseline's robust fit set a few designs of another regime aside: on
+    femto-six the S-curve ends pulled the end TP's MLP off (held out, baseline alone 0.19 nm,
+    with the MLP 0.32).  Returns {landmark: [kept, per member]} for the residual landmarks."""
+    from surrogate.landmarks import baseline_value, design_features, landmark_transform
+
+    lm = dm.landmark_columns
+    out = {}
+    for k, m in enumerate(members):
+        rows = np.isin(lm["design_id"], member_val_designs(dm, k))
+        d = np.stack([lm[c][rows] for c in m.design_inputs], 1)
+        target = torch.as_tensor(landmark_transform(np.stack([lm[c][rows] for c in m.landmark_names], 1)),
+                                 dtype=torch.float32)
+        with torch.no_grad():
+            zn = (torch.as_tensor(design_features(m.design_inputs, d), dtype=torch.float32) - m.d_mean) / m.d_std
+            base = baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
+            full = base + m.landmark_net(zn) * m.l_res
+            tn = (target - m.l_mean) / m.l_std
+        for j, name in enumerate(m.landmark_names):
+            if not bool(m.landmark_residual[j]):
+                continue
+            ok = torch.isfinite(tn[:, j])
+            err_full, err_base = ((v[ok, j] - tn[ok, j]).abs().mean() for v in (full, base))
+            keep = bool(ok.any()) and bool(err_full < err_base)
+            m.landmark_residual[j] = keep
+            out.setdefault(name, []).append(keep)
+    return out
+
+
 def calibrate(sur: Surrogate, dm: EquilibriumDataModule, coverage: float = COVERAGE) -> dict:
     """The error the ensemble's spread does not see, per output, from held-out residuals.
 
@@ -273,12 +326,8 @@ def calibrate(sur: Surrogate, dm: EquilibriumDataModule, coverage: float = COVER
     d* (main and boundaries datasets).  The test designs are not used: their coverage is
     the check (:func:`evaluate`).  A single member's error is at least the ensemble mean's,
     so the calibration errs on the wide side.  Returns {"coverage", "residuals", "sigma"}."""
-    from surrogate.data import split_designs
-
-    hp, cols, lm = dm.hparams, dm.columns, dm.landmark_columns
+    cols, lm = dm.columns, dm.landmark_columns
     members = len(sur.metadata.get("val_designs_by_member") or []) or 1
-    main_ids = np.unique(cols["design_id"])
-    extra_ids = np.setdiff1d(lm["design_id"], main_ids)
     res = {}
 
     def add(name, r, sd):
@@ -288,9 +337,7 @@ def calibrate(sur: Surrogate, dm: EquilibriumDataModule, coverage: float = COVER
         b.append(sd[ok])
 
     for k in range(members):
-        val = split_designs(main_ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]
-        if len(extra_ids):
-            val = np.concatenate([val, split_designs(extra_ids, hp.val_fraction, hp.test_fraction, hp.seed, k)["val"]])
+        val = member_val_designs(dm, k)
         m = np.isin(cols["design_id"], val)
         design = torch.as_tensor(np.stack([cols[c][m] for c in sur.design_parameters], 1), dtype=torch.float32)
         br, s = cols["branch_contact"][m].astype(int), torch.as_tensor(cols["branch_frac"][m], dtype=torch.float32)
@@ -345,6 +392,7 @@ def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "r
     metrics = evaluate(sur, dm)
     metrics.update(members=members, **info)
     metrics["landmark_kinks"] = kink_summary(sur.members)
+    metrics["landmark_baselines"] = baseline_summary(sur.members)
     metrics["min_spacing_source"] = {"source": "geometry" if sur.geometry is not None else "network",
                                      "choice": sur.metadata.get("min_spacing_choice"),
                                      **(sur.geometry.info if sur.geometry is not None else {})}
@@ -382,6 +430,23 @@ def kink_summary(members) -> dict:
         p = max(set(params), key=params.count)
         at = [kinks[name][1] for kinks in per if name in kinks and kinks[name][0] == p]
         out[name] = {"parameter": p, "at": at, "members": len(at)}
+    return out
+
+
+def baseline_summary(members) -> dict:
+    """How the members' landmark heads are made, per landmark: {"fits": {fit: members} (the
+    baseline's choice, :func:`~surrogate.landmarks.landmark_baseline`'s ``l_fit`` without the
+    kink's place), "residual": members that keep the learned residual
+    (:func:`choose_landmark_residuals`), or None for a landmark without one}."""
+    out = {}
+    for m in members:
+        fits = m.hparams["normalization"].get("l_fit") or ["none"] * len(m.landmark_names)
+        for j, name in enumerate(m.landmark_names):
+            rec = out.setdefault(name, {"fits": {}, "residual": None})
+            kind = fits[j].split(":")[0]
+            rec["fits"][kind] = rec["fits"].get(kind, 0) + 1
+            if name in LANDMARK_RESIDUAL:
+                rec["residual"] = (rec["residual"] or 0) + int(bool(m.landmark_residual[j]))
     return out
 
 
@@ -508,7 +573,7 @@ def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarra
                 float(np.nanmax(err[same])) if same.any() else np.nan,
             "stable_state_other_branch_max_tp_from_onset_nm": float(far.max()) if len(far) else 0.0,
             "stable_state_missing": int(np.isnan(err).sum()),
-            **_uniform_stable_state_errors(sur, cols, m, sel, on, contact)}
+            **_uniform_stable_state_errors(sur, cols, m, sel, on, contact, spacing_geometry(dm, m, warn=False))}
 
 
 UNIFORM_TP_POINTS = 101
@@ -554,17 +619,40 @@ def _uniform_tp_stability(sur: Surrogate, cols: dict, m: np.ndarray) -> dict:
             "uniform_tp_stability_accuracy": (right["flying"] + right["contact"]) / (2 * n)}
 
 
+def interpolated_min_spacing(tp_query, tp, ds, attitude=None) -> np.ndarray:
+    """d* of a solver branch at ``tp_query`` from its states at ``tp`` (increasing) with d*
+    ``ds``: linear in TP, or with ``attitude`` = (geometry, width scale, fh, pitch, roll at
+    ``tp``), the attitude interpolated linearly and d* the minimum over the slider's surface
+    there (:meth:`~surrogate.geometry.SpacingGeometry.min_spacing_np`), which keeps the kinks
+    of d*(TP) where its place moves."""
+    if attitude is None:
+        return np.interp(tp_query, tp, ds)
+    geo, scale, *att = attitude
+    return geo.min_spacing_np(np.full(len(tp_query), scale), tp_query, *(np.interp(tp_query, tp, a) for a in att))
+
+
 def _uniform_stable_state_errors(sur: Surrogate, cols: dict, m: np.ndarray, sel: np.ndarray, on: np.ndarray,
-                                 contact: np.ndarray, n: int = UNIFORM_TP_POINTS) -> dict:
+                                 contact: np.ndarray, geo=None, n: int = UNIFORM_TP_POINTS) -> dict:
     """The stable state's d* error at ``n`` evenly spaced TPs per design, from 0 to its last
     stable solver state (``stable_state_uniform_tp_*``): the "at any TP" a user asks about.
     The continuation crowds its points near the folds (where d* is steep in TP, and where an
     onset predicted a little off puts a point on the other branch), so the pointwise mean
-    weighs those more.  The solver's state at a grid TP is the linear interpolation of its
+    weighs those more.  The solver's state at a grid TP is interpolated linearly between its
     stable points on that TP's branch (flying below the onset, contact above); a TP that
-    neither covers is skipped."""
+    neither covers is skipped.  With the slider's spacing geometry ``geo`` (its candidates
+    chosen at these states' attitudes) the attitude -- fh, pitch and roll, smooth in TP -- is
+    interpolated and d* is the minimum over the surface there: d* itself has a kink where
+    its place moves (a trailing-edge corner of the skewed slider -> the protrusion), which
+    the trace's points, ~1 nm of TP apart at low TP, straddle: femto-six's design 39 at TP =
+    2 nm, solver 7.092 nm, d* interpolated 6.881, from the attitude 7.091.  The reference's
+    error at the trace's own points is ``stable_state_uniform_tp_reference_check_nm``."""
     ids, tp, ds = cols["design_id"][m][sel], cols["tp_nm"][m][sel], cols["min_spacing_nm"][m][sel]
     br, onset = contact[sel], on[sel]
+    if geo is not None:
+        att = {t: cols[t][m][sel] for t in ("fh_transducer_nm", "pitch_urad", "roll_urad")}
+        scale = geo.scale_of(sur.design_parameters, torch.as_tensor(
+            np.stack([cols[c][m][sel] for c in sur.design_parameters], 1))).numpy()
+        check = float(np.max(np.abs(geo.min_spacing_np(scale, tp, *att.values()) - ds)))
     rows, grid, ref, ref_br = [], [], [], []
     for d in np.unique(ids):
         k = np.flatnonzero(ids == d)
@@ -577,17 +665,23 @@ def _uniform_stable_state_errors(sur: Surrogate, cols: dict, m: np.ndarray, sel:
             g = t[side & (t >= tp[kb[0]]) & (t <= tp[kb[-1]])]
             rows.append(np.full(len(g), kb[0]))
             grid.append(g)
-            ref.append(np.interp(g, tp[kb], ds[kb]))
+            ref.append(interpolated_min_spacing(g, tp[kb], ds[kb], None if geo is None else (
+                geo, scale[kb[0]], *(a[kb] for a in att.values()))))
             ref_br.append(np.full(len(g), int(b)))
     if not rows:
         return {}
     rows, grid, ref, ref_br = map(np.concatenate, (rows, grid, ref, ref_br))
     st = sur.stable_state({c: cols[c][m][sel][rows] for c in sur.design_parameters}, grid)
     err = np.abs(st["min_spacing_nm"] - ref)
+    same = st["branch"] == ref_br
     return {"stable_state_uniform_tp_points": int(len(grid)),
+            "stable_state_uniform_tp_reference": "d* interpolated" if geo is None else "attitude interpolated",
+            "stable_state_uniform_tp_reference_check_nm": None if geo is None else check,
             "stable_state_uniform_tp_mae_min_spacing_nm": float(np.nanmean(err)),
             "stable_state_uniform_tp_max_abs_error_min_spacing_nm": float(np.nanmax(err)),
-            "stable_state_uniform_tp_branch_agreement": float((st["branch"] == ref_br).mean())}
+            "stable_state_uniform_tp_max_abs_error_min_spacing_nm_same_branch":
+                float(np.nanmax(err[same])) if same.any() else np.nan,
+            "stable_state_uniform_tp_branch_agreement": float(same.mean())}
 
 
 def boundary_errors(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> dict:

@@ -90,3 +90,33 @@ def test_a_surrogate_with_a_geometry_predicts_d_star_from_its_attitude_and_saves
     (folder / METADATA_FILE).write_text(json.dumps(meta))
     with pytest.raises(ModelFileError, match="spacing geometry file '../outside.npz' refused"):
         Surrogate.load(folder)
+
+
+def test_the_even_tp_reference_keeps_the_kink_where_d_star_changes_place(six):
+    """Reference: the solver at TP = 2 nm.  femto-six's design 39 flies with its minimum at a
+    trailing-edge corner of the rolled slider up to TP ~2.1 nm and at the protrusion above;
+    its trace has states at TP 1.63 and 2.81 nm only, so d* interpolated linearly between
+    them (6.88 nm) misses the peak between, while the attitude interpolated and d* taken as
+    the surface minimum there (the held-out metric's reference,
+    :func:`surrogate.training.interpolated_min_spacing`) is the solver's to 0.005 nm."""
+    from physics.dataset import DesignSpace, design_case
+    from physics.equilibrium import solve_case
+    from surrogate.data import load_columns
+    from surrogate.training import interpolated_min_spacing
+
+    geo, pts = six
+    meta = load_columns("datasets/femto-six")[2]
+    k = np.flatnonzero((pts["design_id"] == 39) & (pts["branch_kind"] == "flying") & pts["stable"].astype(bool))
+    k = k[np.argsort(pts["tp_nm"][k])]
+    tp = pts["tp_nm"][k]
+    assert np.any((tp > 1.5) & (tp < 1.7)) and not np.any((tp > 1.7) & (tp < 2.7))  # the gap straddling the kink
+    design = {c: float(pts[c][k[0]]) for c in ("lube_nm", "steepness", "sigma_nm", "adhesion_energy_j_m2",
+                                                "load_gf", "radius_mm", "skew_deg", "rpm")}
+    eq = solve_case(design_case(DesignSpace(**meta["design_space"]), design), 2.0)
+    assert eq.converged
+    q = np.array([2.0])
+    linear = interpolated_min_spacing(q, tp, pts["min_spacing_nm"][k])[0]
+    attitude = interpolated_min_spacing(q, tp, pts["min_spacing_nm"][k], (
+        geo, pts["steepness"][k[0]], *(pts[c][k] for c in ("fh_transducer_nm", "pitch_urad", "roll_urad"))))[0]
+    assert abs(attitude - eq.min_spacing_nm) < 0.005
+    assert eq.min_spacing_nm - linear > 0.15

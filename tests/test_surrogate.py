@@ -143,9 +143,9 @@ def test_landmark_baseline_finds_a_kink_and_sets_outliers_aside_but_keeps_a_smoo
     ln = np.stack([v_shape(z), smooth(z)], 1) + rng.normal(0.0, 0.01, (300, 2))
     ln[:12, 0] += 2.0  # the other regime
     b = landmark_baseline(z, ln, max_degree=2)
-    assert b["l_fit"][0].startswith("huber+kink: input 2 at")
+    assert b["l_fit"][0].startswith("huber degree 2+kink: input 2 at")
     assert np.argmax(np.abs(b["l_kink_axis"])[:, 0]) == 2 and b["l_kink_at"][0] == pytest.approx(0.3, abs=0.02)
-    assert b["l_fit"][1] == "ls" and not np.any(np.array(b["l_kink_w"])[:, 1])
+    assert b["l_fit"][1] == "ls degree 2" and not np.any(np.array(b["l_kink_w"])[:, 1])
     zt = rng.uniform(-1.5, 1.5, (200, 3))
 
     def value(b):
@@ -160,8 +160,38 @@ def test_landmark_baseline_finds_a_kink_and_sets_outliers_aside_but_keeps_a_smoo
     err_plain = np.abs(value(plain)[:, 0] - v_shape(zt)).mean()
     assert err_plain > 10 * err_kink
     np.testing.assert_allclose(fit[:, 1], smooth(zt), atol=0.01)
-    few = landmark_baseline(z[:20], ln[:20], max_degree=2)  # 20 designs < 2 x (10 + 4) coefficients
+    few = landmark_baseline(z[:12], ln[:12], max_degree=2)  # 12 designs < 2 x (4 + 4) coefficients
     assert few["l_fit"] == ["ls", "ls"]
+
+
+def test_landmark_baseline_chooses_the_degree_by_cross_validation():
+    """Reference: closed forms.  With ``max_degree`` 4 as the cap, a landmark that is a
+    quartic in two inputs (plus small noise) gets the quartic, and at new designs it is within
+    the noise, 10x better than the best fit of degree <= 3; a quadratic with the same noise
+    keeps degree 2 (the quartic's extra terms save it nothing)."""
+    from surrogate.landmarks import baseline_value, landmark_baseline
+
+    rng = np.random.default_rng(5)
+    z, zt = rng.uniform(-1.7, 1.7, (200, 2)), rng.uniform(-1.5, 1.5, (200, 2))
+
+    def quartic(z):
+        return 0.2 + 0.3 * z[:, 0] - 0.1 * z[:, 1] ** 2 + 0.05 * z[:, 0] ** 3 * z[:, 1] + 0.04 * z[:, 1] ** 4
+
+    def quadratic(z):
+        return 0.1 - 0.3 * z[:, 0] + 0.4 * z[:, 0] * z[:, 1]
+
+    ln = np.stack([quartic(z), quadratic(z)], 1) + rng.normal(0.0, 0.01, (200, 2))
+    fits = {d: landmark_baseline(z, ln, max_degree=d) for d in (3, 4)}
+    assert fits[4]["l_fit"][0].endswith("degree 4") and fits[4]["l_fit"][1] == "ls degree 2"
+
+    def err(b):
+        p = baseline_value(zt, *(np.array(b[k]) if k != "l_poly_degree" else b[k]
+                                 for k in ("l_poly", "l_poly_degree", "l_kink_axis", "l_kink_at", "l_kink_w")))
+        return np.abs(p - np.stack([quartic(zt), quadratic(zt)], 1)).mean(0)
+
+    e3, e4 = err(fits[3]), err(fits[4])
+    assert e4[0] < 0.005 and e3[0] > 10 * e4[0]
+    assert e4[1] < 0.005
 
 
 def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
@@ -200,6 +230,41 @@ def test_landmark_head_is_baseline_plus_residual_in_members_and_stack():
     stacked = StackedEnsemble(members).landmarks(d)
     for k, mem in enumerate(members):
         torch.testing.assert_close(stacked[k], mem.landmarks_physical(d), rtol=1e-5, atol=1e-6)
+
+
+def test_a_members_learned_landmark_residual_is_kept_only_where_it_helps_on_its_validation_designs():
+    """Reference: hand-set heads.  Every design's landmarks are 0.3 in the fitted space (log
+    TP, d*); each member's baseline is 0 and its MLP adds a constant: +0.3 to the onset TP
+    (exact: kept), 0 to the onset d* (no better: dropped), -0.5 to the end TP (worse:
+    dropped), +0.2 to the end d* (closer: kept).  The heads then predict with the kept
+    residuals only, and the ensemble's stacked head the same."""
+    from types import SimpleNamespace
+
+    from surrogate.model import StackedEnsemble
+    from surrogate.training import choose_landmark_residuals
+
+    nz = {**IDENTITY, "design_inputs": ["lube_nm", "steepness"], "landmarks": list(LANDMARKS[:4]),
+          "d_mean": [0.0, 0.0], "d_std": [1.0, 1.0], "l_mean": [0.0] * 4, "l_std": [1.0] * 4,
+          "l_poly_degree": 0, "l_poly": [[0.0] * 4], "l_res": [0.1] * 4}
+    members = [_member(k, normalization=nz) for k in range(2)]
+    for m in members:
+        with torch.no_grad():
+            m.landmark_net[-1].bias.copy_(torch.tensor([3.0, 0.0, -5.0, 2.0]))  # x l_res 0.1
+    ids = np.arange(40)
+    rng = np.random.default_rng(0)
+    lm = {"design_id": ids, "lube_nm": rng.uniform(0.8, 1.2, 40), "steepness": rng.uniform(0.8, 1.2, 40),
+          "onset_tp_nm": np.full(40, np.exp(0.3)), "onset_min_spacing_nm": np.full(40, 0.3),
+          "end_tp_nm": np.full(40, np.exp(0.3)), "end_min_spacing_nm": np.full(40, 0.3)}
+    dm = SimpleNamespace(hparams=SimpleNamespace(val_fraction=0.25, test_fraction=0.25, seed=0),
+                         columns={"design_id": ids}, landmark_columns=lm)
+    kept = choose_landmark_residuals(members, dm)
+    assert kept == {"onset_tp_nm": [True, True], "onset_min_spacing_nm": [False, False],
+                    "end_tp_nm": [False, False], "end_min_spacing_nm": [True, True]}
+    d = torch.tensor([[1.0, 1.0]])
+    expect = torch.tensor([np.exp(0.3), 0.0, 1.0, 0.2], dtype=torch.float32)
+    for m in members:
+        torch.testing.assert_close(m.landmarks_physical(d)[0], expect, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(StackedEnsemble(members).landmarks(d)[:, 0], expect.expand(2, -1), rtol=1e-5, atol=1e-6)
 
 
 def test_a_checkpoint_with_the_four_boundary_landmarks_still_loads_and_predicts():
