@@ -51,7 +51,7 @@ import torch
 
 from surrogate import store
 from surrogate.columns import BRANCH_COORDINATES, BRANCHES
-from surrogate.landmarks import PINS, pin_curves
+from surrogate.landmarks import FOLD_LAW_BAND, PINS, pin_curves
 from surrogate.networks import MemberBase, StackedEnsemble
 from surrogate.roots import (
     branch_grid,
@@ -496,6 +496,8 @@ class Surrogate:
                 found_p.append(pg[u, j] * (1 - w[:, 0]) + pg[u, j + 1] * w[:, 0])
             keep = ~wiggle_roots(qi, j, found_p[-1], g)
             found_y[-1], found_p[-1] = found_y[-1][keep], found_p[-1][keep]
+            if b == 0:
+                found_y[-1] = self._fold_law_states(uniq, inv[qi[keep]], tp[qi[keep]], s_star[keep], found_y[-1])
             found_b.append(torch.full_like(qi[keep], b))
             found_s.append(s_star[keep])
             found_q.append(qi[keep])
@@ -541,6 +543,38 @@ class Surrogate:
             if t != "tp_nm":
                 out[f"{t}_std"][qi, slot] = ys[:, i, 1]
         return self._calibrated(out)
+
+    def _fold_law_states(self, uniq, u, tp, s, stats):
+        """d* of the stable flying states near the onset from the fold law: at a TP within
+        :data:`~surrogate.landmarks.FOLD_LAW_BAND` of the onset (below it, on the stable
+        side, s <= 1/2) each member's d* is d*_A + c sqrt(TP_A - TP) from its landmark head
+        (TP_A, d*_A and c, ``onset_fold_coef``), blended into the curve's own d* over the band's
+        outer half (weight 1 within half the band of the onset, smoothly 0 at its edge).  The
+        law is what c was fitted to (the traced states within the band), and the curve's
+        inversion there is the weak spot: the fold's peak of TP(s) is steep in s, so a TP
+        error of a few tenths of a nm moves the state along a branch whose d* changes
+        fastest there (femto-six, on the members' own validation designs, 1-3 % below the
+        onset: d* 0.03-0.15 nm off through the curve, 0.01 by the law).  ``stats`` (n, T, 2):
+        mean and spread of the states at queries ``tp`` (n,) of designs ``uniq[u]`` at ``s``;
+        unchanged where a member has no law (no c: NaN) or the model no landmark head."""
+        names = getattr(self.model, "landmark_names", ())
+        if "onset_fold_coef" not in names or not len(u):
+            return stats
+        with torch.inference_mode():
+            lmk = self.model.landmarks(uniq)[:, u]  # (K, n, L)
+        ta, da, c = (lmk[..., names.index(n)] for n in ("onset_tp_nm", "onset_min_spacing_nm", "onset_fold_coef"))
+        law = da + c * torch.sqrt(torch.clamp(ta - tp, min=0.0))  # (K, n)
+        ta_mean = ta.mean(0)
+        x = (ta_mean - tp) / (FOLD_LAW_BAND * ta_mean)  # 0 at the onset, 1 at the band's edge
+        r = torch.clamp(2 * x - 1, 0.0, 1.0)
+        w = 1 - r * r * (3 - 2 * r)  # smoothstep from 1 (x <= 1/2) to 0 (x >= 1)
+        w = torch.where((s <= PINS[0][0]["s"]) & (x < 1) & torch.isfinite(law).all(0), w, torch.zeros_like(w))
+        law = torch.nan_to_num(law)
+        i = self.targets.index("min_spacing_nm")
+        out = stats.clone()
+        out[:, i, 0] = w * law.mean(0) + (1 - w) * stats[:, i, 0]
+        out[:, i, 1] = w * pop_std(law) + (1 - w) * stats[:, i, 1]
+        return out
 
     def _refine(self, d, b, tp, lo_s, hi_s, lo_g, hi_g, steps):
         """Regula falsi (Illinois) for ensemble-mean TP(s) = tp inside each bracket."""

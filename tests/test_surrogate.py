@@ -632,6 +632,48 @@ def test_the_fold_law_sets_the_curvature_at_the_fold():
         np.testing.assert_allclose(fly["tp_nm"][0][far], ref["flying"]["tp_nm"][0][far], atol=1e-4)
 
 
+class NamedFoldLaw(PinnedFoldLaw):
+    """PinnedFoldLaw whose landmarks are named (as a trained head's are): its stable flying
+    states near the onset then take d* from the fold law."""
+
+    landmark_names = LANDMARKS
+
+
+def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law():
+    """Reference: the fold law in closed form, d* = 6.2 + c sqrt(TP_A - TP) per member
+    (PinnedFoldLaw's two members: onsets TP_A 40.6 and 40.4, d* 6.2 there, c).  Within half
+    the band (FOLD_LAW_BAND of the onset's TP) below the onset the stable flying state's d*
+    is the members' mean of the law, its std their spread; over the band's outer half it is blended into the curve's
+    (smoothstep weight); farther below, and on the unstable side of the fold, it is the
+    curve's (the same model without landmark names, where the law is not applied)."""
+    from surrogate.landmarks import FOLD_LAW_BAND
+
+    c = 0.5
+    meta = {"fixed_parameters": {}}
+    law, plain = (Surrogate(m, BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
+                  for m in (NamedFoldLaw(c), PinnedFoldLaw(c)))
+    band = FOLD_LAW_BAND * 40.5
+    tp = np.array([40.5 - 0.2 * band, 40.5 - 0.75 * band, 40.5 - 1.5 * band])
+    d = {"lube_nm": np.ones(3), "steepness": np.ones(3)}
+    a, b = law.predict(d, tp), plain.predict(d, tp)
+    fly = (a["branch"] == 0) & (a["s"] <= 0.5)
+    assert fly.sum(1).tolist() == [1, 1, 1]
+    got, curve = a["min_spacing_nm"][fly], b["min_spacing_nm"][fly]
+    members = 6.2 + c * np.sqrt(np.array([40.6, 40.4])[:, None] - tp)
+    exact = members.mean(0)
+    assert got[0] == pytest.approx(exact[0], abs=1e-4)
+    assert a["min_spacing_nm_std"][fly][0] == pytest.approx(members[:, 0].std(), abs=1e-5)
+    r = 2 * 0.75 - 1
+    w = 1 - r * r * (3 - 2 * r)
+    assert got[1] == pytest.approx(w * exact[1] + (1 - w) * curve[1], abs=1e-4)
+    assert got[2] == pytest.approx(curve[2], abs=1e-6)
+    assert abs(curve[0] - exact[0]) > 1e-3  # (the law changes something there)
+    other = ~fly & np.isfinite(a["min_spacing_nm"])  # the unstable side and the contact branch: the curve's
+    np.testing.assert_allclose(a["min_spacing_nm"][other], b["min_spacing_nm"][other], atol=1e-6)
+    st = law.stable_state(d, tp)
+    np.testing.assert_allclose(st["min_spacing_nm"], got, atol=1e-6)
+
+
 def test_a_landmark_table_fits_the_fold_law():
     """Reference: states placed on d* = 6 + 0.5 sqrt(30 - TP) near an onset at TP 30, d* 6
     (and farther ones that must not count): the table's coefficient is 0.5."""
