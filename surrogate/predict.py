@@ -556,9 +556,9 @@ class Surrogate:
         fastest there (femto-six, on the members' own validation designs, 1-3 % below the
         onset: d* 0.03-0.15 nm off through the curve, 0.01 by the law).  ``stats`` (n, T, 2):
         mean and spread of the states at queries ``tp`` (n,) of designs ``uniq[u]`` at ``s``;
-        unchanged where a member has no law (no c: NaN) or the model no landmark head."""
+        unchanged where a member has no law (no c: NaN), or the model no landmark head or no d*."""
         names = getattr(self.model, "landmark_names", ())
-        if "onset_fold_coef" not in names or not len(u):
+        if "onset_fold_coef" not in names or "min_spacing_nm" not in self.targets or not len(u):
             return stats
         with torch.inference_mode():
             lmk = self.model.landmarks(uniq)[:, u]  # (K, n, L)
