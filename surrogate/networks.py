@@ -190,6 +190,10 @@ class MemberBase:
         """Normalized log design (N, n_design) -> normalized landmarks (N, n_landmarks)."""
         return _landmark_head(self, zn)
 
+    def landmark_baseline(self, zn: torch.Tensor) -> torch.Tensor:
+        """The head's closed-form part alone (no learned residual), same shapes."""
+        return _landmark_baseline(self, zn)
+
 
 class HParams(dict):
     """Hyperparameters as a dict that also reads as attributes (``hparams.normalization``),
@@ -294,8 +298,12 @@ def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
     baseline (polynomial and kinks, :func:`~surrogate.landmarks.baseline_value`) plus the
     MLP's residual in units of the baseline's residual RMS, where the member keeps one
     (``landmark_residual``: :func:`surrogate.training.choose_landmark_residuals`)."""
-    return (baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
-            + m.landmark_net(zn) * m.l_res * m.landmark_residual)
+    return _landmark_baseline(m, zn) + m.landmark_net(zn) * m.l_res * m.landmark_residual
+
+
+def _landmark_baseline(m, zn: torch.Tensor) -> torch.Tensor:
+    """The polynomial-and-kinks part of :func:`_landmark_head`."""
+    return baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:

@@ -291,7 +291,7 @@ def choose_landmark_residuals(members: list, dm: EquilibriumDataModule) -> dict:
     squares, where the baseline's robust fit set a few designs of another regime aside: on
     femto-six the S-curve ends pulled the end TP's MLP off (held out, baseline alone 0.19 nm,
     with the MLP 0.32).  Returns {landmark: [kept, per member]} for the residual landmarks."""
-    from surrogate.landmarks import baseline_value, design_features, landmark_transform
+    from surrogate.landmarks import design_features, landmark_transform
 
     lm = dm.landmark_columns
     out = {}
@@ -302,8 +302,8 @@ def choose_landmark_residuals(members: list, dm: EquilibriumDataModule) -> dict:
                                  dtype=torch.float32)
         with torch.no_grad():
             zn = (torch.as_tensor(design_features(m.design_inputs, d), dtype=torch.float32) - m.d_mean) / m.d_std
-            base = baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
-            full = base + m.landmark_net(zn) * m.l_res
+            base = m.landmark_baseline(zn)
+            full = base + m.landmark_net(zn) * m.l_res  # (the residual whether or not it is kept yet)
             tn = (target - m.l_mean) / m.l_std
         for j, name in enumerate(m.landmark_names):
             if not bool(m.landmark_residual[j]):
