@@ -4,8 +4,11 @@ how the branch curves are pinned to them.
 A design's landmarks are its stability boundaries (the onset: the flying branch's fold;
 the end: where the contact branch, followed down in TP, loses stability) and the sweep's
 two ends (start: the flying state at the low end of the TP range; top: the contact state
-at its top), each as TP and d*, and the fold law's coefficient c (d* - d*_A = c sqrt(TP_A -
-TP) near the onset: :func:`fold_coefficient`).  This module holds all that is said about them: their
+at its top), each as TP and d*, the attitude at the start (fh, pitch, roll: on a skewed
+disk d* there is the minimum over trailing-edge corners, which the attitude gives exactly
+through the slider's surface) and the fold law's coefficients c and e (d* - d*_A = c
+sqrt(TP_A - TP) + e (TP_A - TP) near the onset: :func:`fold_law_coefficients`).  This module
+holds all that is said about them: their
 names, which are fitted in log and which get a learned residual (:data:`LANDMARKS`,
 :data:`LANDMARK_LOG`, :data:`LANDMARK_RESIDUAL`), where they sit along the branch
 coordinate (:data:`FLYING_KNOTS`, :data:`CONTACT_KNOTS`), the table of them read from a
@@ -25,14 +28,24 @@ import torch
 # boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
 # in TP, loses stability) and the sweep's two ends (start: the flying state at the low end
 # of the TP range, e.g. the fly height with the heater off; top: the contact state at the
-# top of the range), to which the branch curves are pinned; and the fold's own law: near
-# the onset the stable flying state has d* - d*_A = c sqrt(TP_A - TP) (a regular fold),
-# c = ``onset_fold_coef`` (nm^1/2), fitted per design to the traced points within
-# FOLD_LAW_BAND of the onset's TP (:func:`fold_coefficient`)
+# top of the range), to which the branch curves are pinned; the fold's own law: near
+# the onset the stable flying state has d* - d*_A = c sqrt(TP_A - TP) + e (TP_A - TP) (a
+# regular fold, to second order), c = ``onset_fold_coef`` (nm^1/2) and e = ``onset_fold_lin``,
+# fitted per design to the traced points within FOLD_LAW_BAND of the onset's TP
+# (:func:`fold_law_coefficients`); and the start's attitude (fh at the transducer, pitch,
+# roll), to which the flying branch is pinned too (and from which, with the slider's
+# surface, d* there follows: ``surrogate.Surrogate._eval``)
 LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
-             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm", "onset_fold_coef")
-LANDMARK_LOG = (True, False, True, False, False, False, False, False, False)
-FOLD_LAW_BAND = 0.05
+             "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm", "onset_fold_coef",
+             "onset_fold_lin", "start_fh_transducer_nm", "start_pitch_urad", "start_roll_urad")
+LANDMARK_LOG = (True, False, True, False, False, False, False, False, False, False, False, False, False)
+START_ATTITUDE = ("fh_transducer_nm", "pitch_urad", "roll_urad")  # the start_* landmarks' targets
+# The band below the onset (a fraction of its TP) the fold law is fitted in and applied in.
+# The two-term law fits femto-six's traced states within 15 % of the onset to 0.016 nm
+# (max), the one-term law (e = 0) only within 2.5 % (0.02 nm; 0.13-0.35 nm 5-15 % below it)
+FOLD_LAW_BAND = 0.15
+# the band of a model from before the law's second term (its c is the one-term fit within it)
+FOLD_LAW_BAND_ONE_TERM = 0.05
 # the law is applied only where the head's baseline fits c to this fraction of its mean (rms)
 FOLD_LAW_MAX_RESIDUAL = 0.05
 # the baseline's robust fit (:func:`landmark_baseline`): residuals beyond this many robust
@@ -69,8 +82,9 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
     ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
     of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
     the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
-    ``branch_frac`` 1), and the fold law's coefficient (:func:`fold_coefficient`, from the
-    stable flying points within :data:`FOLD_LAW_BAND` of the onset's TP, at least 3).  NaN
+    ``branch_frac`` 1) with the start's attitude (:data:`START_ATTITUDE`, where ``pts`` has
+    those columns), and the fold law's coefficients (:func:`fold_law_coefficients`, from the
+    stable flying points within :data:`FOLD_LAW_BAND` of the onset's TP, at least 4).  NaN
     where a design has none."""
     ids = np.unique(pts["design_id"])
     first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
@@ -82,6 +96,7 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
             if r is not None:
                 tp[j], ds[j] = bounds["tp_nm"][r], bounds["min_spacing_nm"][r]
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
+    att = {a: np.full(len(ids), np.nan) for a in START_ATTITUDE}
     for which, kind, pick in (("start", "flying", np.argmin), ("top", "contact_up", np.argmax)):
         tp, ds = np.full(len(ids), np.nan), np.full(len(ids), np.nan)
         for j, i in enumerate(ids):
@@ -89,25 +104,35 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
             if len(r):
                 k = r[pick(pts["branch_frac"][r])]
                 tp[j], ds[j] = pts["tp_nm"][k], pts["min_spacing_nm"][k]
+                if which == "start":
+                    for a in START_ATTITUDE:
+                        if a in pts:
+                            att[a][j] = pts[a][k]
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
-    coef = np.full(len(ids), np.nan)
+    for a in START_ATTITUDE:
+        out[f"start_{a}"] = att[a]
+    coef = np.full((len(ids), 2), np.nan)
     for j, i in enumerate(ids):
         ta, da = out["onset_tp_nm"][j], out["onset_min_spacing_nm"][j]
         if not np.isfinite(ta):
             continue
         r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == "flying") & pts["stable"].astype(bool)
                            & (pts["tp_nm"] < ta) & (pts["tp_nm"] >= (1 - FOLD_LAW_BAND) * ta))
-        if len(r) >= 3:
-            coef[j] = fold_coefficient(pts["tp_nm"][r], pts["min_spacing_nm"][r], ta, da)
-    out["onset_fold_coef"] = coef
+        if len(r) >= 4:
+            coef[j] = fold_law_coefficients(pts["tp_nm"][r], pts["min_spacing_nm"][r], ta, da)
+    out["onset_fold_coef"], out["onset_fold_lin"] = coef[:, 0], coef[:, 1]
     return out
 
 
-def fold_coefficient(tp, ds, onset_tp: float, onset_ds: float) -> float:
-    """Least-squares c of d* - d*_A = c sqrt(TP_A - TP) over stable flying states (TP < TP_A)
-    near a fold at (TP_A, d*_A)."""
-    u = np.sqrt(np.maximum(onset_tp - np.asarray(tp, float), 0.0))
-    return float(u @ (np.asarray(ds, float) - onset_ds) / (u @ u)) if u @ u > 0 else float("nan")
+def fold_law_coefficients(tp, ds, onset_tp: float, onset_ds: float) -> tuple[float, float]:
+    """Least-squares (c, e) of d* - d*_A = c sqrt(TP_A - TP) + e (TP_A - TP) over stable
+    flying states (TP < TP_A) near a fold at (TP_A, d*_A); NaN where they do not determine both."""
+    u = np.maximum(onset_tp - np.asarray(tp, float), 0.0)
+    a = np.stack([np.sqrt(u), u], 1)
+    if np.linalg.matrix_rank(a) < 2:
+        return float("nan"), float("nan")
+    c, e = np.linalg.lstsq(a, np.asarray(ds, float) - onset_ds, rcond=None)[0]
+    return float(c), float(e)
 
 
 def _signed(name: str) -> bool:
@@ -349,16 +374,15 @@ def baseline_value(z, l_poly, degree: int, kink_axis, kink_at, kink_w):
 _H = 0.01  # half-step of the central difference for dTP/ds at the fold
 
 
-def _pin_spec(at, knots, which, stationary, boundary, fold_law=False):
-    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm (and,
-    ``fold_law``, the fold's coefficient ``onset_fold_coef``: a stationary pin's, the law
-    uses its slope correction)."""
+def _pin_spec(at, knots, which, stationary, boundary, fold_law=False, attitude=()):
+    """A pin at ``at`` to the landmarks ``which``_tp_nm and ``which``_min_spacing_nm (and
+    ``which``_<t> for the targets t in ``attitude``; and, ``fold_law``, the fold's
+    coefficient ``onset_fold_coef``: a stationary pin's, the law uses its slope correction)."""
     if fold_law and not stationary:
         raise ValueError("the fold law needs a stationary pin (the fold)")
     return {"s": at, "knots": knots, "stationary": stationary, "boundary": boundary,
             "fold_law": LANDMARKS.index("onset_fold_coef") if fold_law else None,
-            "targets": {"tp_nm": LANDMARKS.index(f"{which}_tp_nm"),
-                        "min_spacing_nm": LANDMARKS.index(f"{which}_min_spacing_nm")},
+            "targets": {t: LANDMARKS.index(f"{which}_{t}") for t in ("tp_nm", "min_spacing_nm", *attitude)},
             "probe": [at, at - _H, at + _H] if stationary else [at]}  # where the network is also evaluated
 
 
@@ -366,6 +390,7 @@ def _pin_spec(at, knots, which, stationary, boundary, fold_law=False):
 # at the ends is local, and the width keeps TP(s) monotone at the top, where the raw curve
 # can miss the end value by ~1 nm.
 _END_PIN_WIDTH = 0.1
+START_PIN_STRETCH = _END_PIN_WIDTH  # where the start pin acts on the flying branch (s below it)
 # The onset pin likewise acts within this distance of the fold only: the network rounds the
 # fold's peak off (its TP there is 0.1-0.4 nm below the head's onset on femto-small's test
 # designs) while the branch below is not off by as much, and a bump reaching down to TP = 0
@@ -380,7 +405,7 @@ _ONSET_PIN_WIDTH = 0.15
 _FOLD_LAW_HALF_WIDTH = 0.05
 PINS = {0: [_pin_spec(FLYING_KNOTS[1], (FLYING_KNOTS[1] - _ONSET_PIN_WIDTH, FLYING_KNOTS[1],
                                         FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True, fold_law=True),
-             _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False)],
+             _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False, attitude=START_ATTITUDE)],
          1: [_pin_spec(CONTACT_KNOTS[1], CONTACT_KNOTS, "end", False, True),
              _pin_spec(1.0, (1.0 - _END_PIN_WIDTH, 1.0), "top", False, False)]}
 
@@ -413,9 +438,11 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
     neighbouring knots of the pin (the onset's: ``_ONSET_PIN_WIDTH`` either side; the end's:
     the contact branch's landmark positions, where the other pins sit; a sweep end's:
     ``_END_PIN_WIDTH`` away), so each pin holds exactly and the
-    curves away from the landmarks are the network's.  A pin whose landmark the head does
-    not have (a model of an earlier version: L = 4), or gives as NaN (none of the training
-    designs had it), is skipped.
+    curves away from the landmarks are the network's.  The start pin also holds the
+    attitude (:data:`START_ATTITUDE`) at the head's start values.  A pin whose landmark the
+    head does not have (a model of an earlier version: L = 4), or gives as NaN (none of the
+    training designs had it), is skipped, and so is a pinned target the model or its head
+    lacks (a model without the attitude among its targets, or from before the start's attitude).
     The onset pin also imposes the fold law (its ``fold_law`` landmark c, where the head has
     it and c > 0): with b = d*'(1/2) and a = -TP''(1/2) / 2 of the corrected curve (central
     differences at the probes), TP gets -(b^2 / c^2 - a) (s - 1/2)^2 (1 - y^2)^2, y = (s -
@@ -430,7 +457,7 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
         n = len(pin["probe"])
         probe, logit_at = y[:, :, col:col + n], logit[:, :, col]
         col += n
-        if max(pin["targets"].values()) >= lmk.shape[-1]:
+        if max(pin["targets"]["tp_nm"], pin["targets"]["min_spacing_nm"]) >= lmk.shape[-1]:
             continue
         w, v = _bump(s, pin["knots"], pin["s"])  # (U, M)
         has = torch.isfinite(lmk[..., pin["targets"]["tp_nm"]])[..., None]  # (K, U, 1): NaN = no such landmark
@@ -438,9 +465,12 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
             logit_out -= torch.where(has, logit_at[..., None] * w, 0.0)
         shift, slope = {}, None
         for t, j in pin["targets"].items():
+            if t not in targets or j >= lmk.shape[-1]:
+                continue
             i = targets.index(t)
             shift[t] = lmk[..., j] - probe[:, :, 0, i]  # (K, U)
-            out[..., i] += torch.where(has, shift[t][..., None] * w, 0.0)
+            ok = has & torch.isfinite(shift[t])[..., None]
+            out[..., i] += torch.where(ok, torch.nan_to_num(shift[t])[..., None] * w, 0.0)
             if pin["stationary"] and t == "tp_nm":
                 slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
                 out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)

@@ -145,8 +145,9 @@ class MemberBase:
         closed form; it is kept in ``hparams.normalization`` (the checkpoint's and the saved
         surrogate's) with the statistics.  The fold law's coefficient is kept only where the
         baseline fits it to within :data:`~surrogate.landmarks.FOLD_LAW_MAX_RESIDUAL` of its
-        mean (rms, on these designs): otherwise the head gives NaN and the law is not applied
-        (femto-small: 2 %; the six-parameter set: 31 %, where the law moved the unstable states
+        mean (rms, on these designs): otherwise the head gives NaN for it and for the law's
+        second coefficient ``onset_fold_lin``, and the law is not applied (a cubic baseline of
+        the one-term c on the six-parameter set: 31 %, where the law moved the unstable states
         just past the fold off)."""
         base = landmark_baseline(np.asarray(dn, np.float64), np.asarray(ln, np.float64),
                                  self.hparams.get("landmark_degree", 2))
@@ -156,7 +157,9 @@ class MemberBase:
             rel = base["l_res"][j] * norm["l_std"][j] / max(abs(norm["l_mean"][j]), 1e-12)
             if not rel <= FOLD_LAW_MAX_RESIDUAL:
                 present = list(norm.get("l_present", [True] * len(self.landmark_names)))
-                present[j] = False
+                for k, name in enumerate(self.landmark_names):
+                    if name in ("onset_fold_coef", "onset_fold_lin"):
+                        present[k] = False
                 norm["l_present"] = present
         self.set_normalization(norm)
 

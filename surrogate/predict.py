@@ -51,7 +51,14 @@ import torch
 
 from surrogate import store
 from surrogate.columns import BRANCH_COORDINATES, BRANCHES
-from surrogate.landmarks import FOLD_LAW_BAND, PINS, pin_curves
+from surrogate.landmarks import (
+    FOLD_LAW_BAND,
+    FOLD_LAW_BAND_ONE_TERM,
+    PINS,
+    START_ATTITUDE,
+    START_PIN_STRETCH,
+    pin_curves,
+)
 from surrogate.networks import MemberBase, StackedEnsemble
 from surrogate.roots import (
     branch_grid,
@@ -327,10 +334,18 @@ class Surrogate:
         """Ensemble at (designs d (U, nd), positions s (U, M)): targets (K, U, M, T), logits (K, U, M).
 
         With a landmark head (``model.landmarks``) each member's curves are pinned to its own
-        landmarks (:func:`surrogate.landmarks.pin_curves`)."""
+        landmarks (:func:`surrogate.landmarks.pin_curves`).  Where the start's attitude is
+        pinned too (a head with the ``start_*`` attitude landmarks) and the surrogate has its
+        slider's surface, d* over the start pin's stretch is the surface minimum at the pinned
+        TP and attitude: shifting d* by the pin's own correction instead is not the same where
+        the minimum changes corners between the network's attitude and the head's (femto-six's
+        S-curve design 25, 0.6-2 nm above TP = 0: 0.04-0.08 nm off that way, 0.01-0.02 this way)."""
         u, m = s.shape
         pinned = hasattr(self.model, "landmarks")
         pins = PINS[branch] if pinned else []
+        names = getattr(self.model, "landmark_names", ())
+        start_geometry = (self.geometry is not None and branch == 0
+                          and all(f"start_{t}" in names and t in self.targets for t in START_ATTITUDE))
         probes = torch.tensor([x for p in pins for x in p["probe"]]) if pins else torch.zeros(0)
         per = max(1, chunk_rows // (m + len(probes)))
         ys, ls = [], []
@@ -345,6 +360,8 @@ class Surrogate:
                     y = self._geometric_min_spacing(da, sx, y)
                 if pinned:
                     y, logit = pin_curves(pins, sa, y, logit, self.model.landmarks(da), self.targets)
+                if start_geometry:
+                    y = self._geometric_min_spacing(da, sa, y, (sa < START_PIN_STRETCH).to(sa.dtype))
                 ys.append(y)
                 ls.append(logit)
         if not ys:
@@ -352,16 +369,18 @@ class Surrogate:
             return torch.zeros(k, 0, m, len(self.targets)), torch.zeros(k, 0, m)
         return torch.cat(ys, 1), torch.cat(ls, 1)
 
-    def _geometric_min_spacing(self, d: torch.Tensor, s: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def _geometric_min_spacing(self, d: torch.Tensor, s: torch.Tensor, y: torch.Tensor,
+                               w: torch.Tensor | None = None) -> torch.Tensor:
         """``y`` (K, U, M, T) of the flying branch at positions ``s`` (U, M) with its d*
         replaced, on the stable part (s <= 1/2, and the fold's probes), by the minimum spacing
         over the slider's surface at each member's TP, fh, pitch and roll
         (:mod:`surrogate.geometry`), blended back into the network's own d* by
-        :data:`GEOMETRY_BLEND` past the fold."""
+        :data:`GEOMETRY_BLEND` past the fold (or with the weights ``w`` (U, M) given)."""
         i = {t: self.targets.index(t) for t in ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad",
                                                   "roll_urad")}
-        lo, hi = GEOMETRY_BLEND
-        w = torch.clamp((hi - s) / (hi - lo), 0.0, 1.0)  # (U, M): 1 up to lo, 0 from hi
+        if w is None:
+            lo, hi = GEOMETRY_BLEND
+            w = torch.clamp((hi - s) / (hi - lo), 0.0, 1.0)  # (U, M): 1 up to lo, 0 from hi
         cols = torch.nonzero((w > 0).any(0))[:, 0]  # the positions it acts on (past the blend: none)
         if not len(cols):
             return y
@@ -547,25 +566,33 @@ class Surrogate:
     def _fold_law_states(self, uniq, u, tp, s, stats):
         """d* of the stable flying states near the onset from the fold law: at a TP within
         :data:`~surrogate.landmarks.FOLD_LAW_BAND` of the onset (below it, on the stable
-        side, s <= 1/2) each member's d* is d*_A + c sqrt(TP_A - TP) from its landmark head
-        (TP_A, d*_A and c, ``onset_fold_coef``), blended into the curve's own d* over the band's
-        outer half (weight 1 within half the band of the onset, smoothly 0 at its edge).  The
-        law is what c was fitted to (the traced states within the band), and the curve's
-        inversion there is the weak spot: the fold's peak of TP(s) is steep in s, so a TP
-        error of a few tenths of a nm moves the state along a branch whose d* changes
-        fastest there (femto-six, on the members' own validation designs, 1-3 % below the
-        onset: d* 0.03-0.15 nm off through the curve, 0.01 by the law).  ``stats`` (n, T, 2):
-        mean and spread of the states at queries ``tp`` (n,) of designs ``uniq[u]`` at ``s``;
-        unchanged where a member has no law (no c: NaN), or the model no landmark head or no d*."""
+        side, s <= 1/2) each member's d* is d*_A + c sqrt(TP_A - TP) + e (TP_A - TP) from its
+        landmark head (TP_A, d*_A, c = ``onset_fold_coef`` and e = ``onset_fold_lin``),
+        blended into the curve's own d* over the band's outer half (weight 1 within half the
+        band of the onset, smoothly 0 at its edge).  The law is what c and e were fitted to
+        (the traced states within the band), and the curve's inversion there is the weak
+        spot: the fold's peak of TP(s) is steep in s, so a TP error of a few tenths of a nm
+        moves the state along a branch whose d* changes fastest there (femto-six's test
+        designs at evenly spaced TPs: the worst state 0.158 -> 0.099 nm with the start's
+        attitude pinned too, the worst ones all within 15 % of the onset before).  A model
+        from before the law's second term (no e) takes e = 0 within
+        :data:`~surrogate.landmarks.FOLD_LAW_BAND_ONE_TERM`, the band its c was fitted in.
+        ``stats`` (n, T, 2): mean and spread of the states at queries ``tp``
+        (n,) of designs ``uniq[u]`` at ``s``; unchanged where a member has no law (no c:
+        NaN), or the model no landmark head or no d*."""
         names = getattr(self.model, "landmark_names", ())
         if "onset_fold_coef" not in names or "min_spacing_nm" not in self.targets or not len(u):
             return stats
         with torch.inference_mode():
             lmk = self.model.landmarks(uniq)[:, u]  # (K, n, L)
         ta, da, c = (lmk[..., names.index(n)] for n in ("onset_tp_nm", "onset_min_spacing_nm", "onset_fold_coef"))
-        law = da + c * torch.sqrt(torch.clamp(ta - tp, min=0.0))  # (K, n)
+        two_term = "onset_fold_lin" in names
+        e = lmk[..., names.index("onset_fold_lin")] if two_term else torch.zeros_like(c)
+        band = FOLD_LAW_BAND if two_term else FOLD_LAW_BAND_ONE_TERM
+        gap = torch.clamp(ta - tp, min=0.0)
+        law = da + c * torch.sqrt(gap) + e * gap  # (K, n)
         ta_mean = ta.mean(0)
-        x = (ta_mean - tp) / (FOLD_LAW_BAND * ta_mean)  # 0 at the onset, 1 at the band's edge
+        x = (ta_mean - tp) / (band * ta_mean)  # 0 at the onset, 1 at the band's edge
         r = torch.clamp(2 * x - 1, 0.0, 1.0)
         w = 1 - r * r * (3 - 2 * r)  # smoothstep from 1 (x <= 1/2) to 0 (x >= 1)
         w = torch.where((s <= PINS[0][0]["s"]) & (x < 1) & torch.isfinite(law).all(0), w, torch.zeros_like(w))

@@ -592,6 +592,54 @@ def test_sweep_ends_are_pinned_to_the_start_and_top_landmarks():
     assert sur.boundaries(design)["onset_tp_nm"][0] == pytest.approx(40.5, abs=1e-5)
 
 
+class PinnedStartAttitude(PinnedEnds):
+    """PinnedEnds with named landmarks and the start's attitude: fh 9, pitch 90, roll 2 (the
+    network: fh = d* + 1 = 11 +- DELTA, pitch 100, roll 0), no fold law (c, e NaN)."""
+
+    landmark_names = LANDMARKS
+
+    def landmarks(self, d):
+        b = super().landmarks(d)
+        one = torch.ones_like(b[..., :1])
+        return torch.cat([b, math.nan * one, math.nan * one, 9.0 * one, 90.0 * one, 2.0 * one], -1)
+
+
+def test_the_start_is_pinned_to_the_heads_attitude_and_its_d_star_follows_from_the_surface():
+    """Reference: PinnedStartAttitude in closed form and a two-point surface (d* = fh +
+    min(0.5 pitch + 0.3 roll, 1 - 0.3 roll): 9.4 at the head's start attitude).  At s = 0 each
+    member's fh, pitch and roll are the head's; within the start pin's stretch (0.1) the
+    correction is its bump on the network's, beyond it the network's own.  d* over the stretch
+    is the surface's minimum at the pinned attitude where the surrogate has the surface; the
+    head's own d* (9.5) at s = 0 without it, or for a head without the start's attitude (PinnedEnds)."""
+    from surrogate.geometry import SpacingGeometry
+
+    geo = SpacingGeometry([0.0, 1.0], [0.5, 0.0], [0.3, -0.3], [[0.0], [0.0]], [1.0], None)
+    design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
+    meta = {"fixed_parameters": {}}
+    out = {}
+    for name, model, g in (("att", PinnedStartAttitude(), None), ("att+geo", PinnedStartAttitude(), geo),
+                           ("ends+geo", PinnedEnds(), geo)):
+        sur = Surrogate(model, BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
+        sur.geometry = g
+        out[name] = sur.branch_curves(design, n=401)["flying"]
+    fly = out["att"]
+    for t, v in (("fh_transducer_nm", 9.0), ("pitch_urad", 90.0), ("roll_urad", 2.0), ("min_spacing_nm", 9.5)):
+        assert fly[t][0, 0] == pytest.approx(v, abs=1e-5) and fly[f"{t}_std"][0, 0] == pytest.approx(0.0, abs=1e-5)
+    w = (1 - (0.025 / 0.1) ** 2) ** 2  # s = 0.025
+    assert fly["roll_urad"][0, 10] == pytest.approx(2.0 * w, abs=1e-5)
+    assert fly["pitch_urad"][0, 10] == pytest.approx(100 - 10 * w, abs=1e-4)
+    assert fly["roll_urad"][0, 100] == pytest.approx(0.0, abs=1e-6)  # s = 1/4: the network's
+    assert fly["pitch_urad"][0, 100] == pytest.approx(100.0)
+    g = out["att+geo"]
+    assert g["min_spacing_nm"][0, 0] == pytest.approx(9.4, abs=1e-5)
+    for i in (10, 30):  # within the stretch: the surface's minimum at the pinned attitude itself
+        surface = g["fh_transducer_nm"][0, i] + min(0.5 * g["pitch_urad"][0, i] + 0.3 * g["roll_urad"][0, i],
+                                                     1 - 0.3 * g["roll_urad"][0, i])
+        assert g["min_spacing_nm"][0, i] == pytest.approx(surface, abs=1e-4)
+    assert out["ends+geo"]["min_spacing_nm"][0, 0] == pytest.approx(9.5, abs=1e-5)
+    assert out["ends+geo"]["roll_urad"][0, 0] == pytest.approx(0.0, abs=1e-6)  # (no attitude to pin to)
+
+
 class PinnedFoldLaw(PinnedEnds):
     """PinnedEnds with the fold law's coefficient ``c`` (NaN: none)."""
 
@@ -633,33 +681,45 @@ def test_the_fold_law_sets_the_curvature_at_the_fold():
 
 
 class NamedFoldLaw(PinnedFoldLaw):
-    """PinnedFoldLaw whose landmarks are named (as a trained head's are): its stable flying
-    states near the onset then take d* from the fold law."""
+    """PinnedFoldLaw whose landmarks are named (as a trained head's are), with the law's second
+    coefficient ``e`` (None: a model from before it, nine landmarks): its stable flying states
+    near the onset then take d* from the fold law."""
 
-    landmark_names = LANDMARKS
+    def __init__(self, c, e=None):
+        super().__init__(c)
+        self.e = e
+        self.landmark_names = LANDMARKS[:9] if e is None else LANDMARKS[:10]
+
+    def landmarks(self, d):
+        b = super().landmarks(d)
+        return b if self.e is None else torch.cat([b, torch.full_like(b[..., :1], self.e)], -1)
 
 
-def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law():
-    """Reference: the fold law in closed form, d* = 6.2 + c sqrt(TP_A - TP) per member
-    (PinnedFoldLaw's two members: onsets TP_A 40.6 and 40.4, d* 6.2 there, c).  Within half
-    the band (FOLD_LAW_BAND of the onset's TP) below the onset the stable flying state's d*
-    is the members' mean of the law, its std their spread; over the band's outer half it is blended into the curve's
-    (smoothstep weight); farther below, and on the unstable side of the fold, it is the
-    curve's (the same model without landmark names, where the law is not applied)."""
-    from surrogate.landmarks import FOLD_LAW_BAND
+@pytest.mark.parametrize("e", [0.1, None])
+def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e):
+    """Reference: the fold law in closed form, d* = 6.2 + c sqrt(TP_A - TP) + e (TP_A - TP)
+    per member (PinnedFoldLaw's two members: onsets TP_A 40.6 and 40.4, d* 6.2 there, c, e).
+    Within half the band (FOLD_LAW_BAND of the onset's TP; a model from before the second
+    term: e = 0 within FOLD_LAW_BAND_ONE_TERM) below the onset the stable flying state's d*
+    is the members' mean of the law, its std their spread; over the band's outer half it is
+    blended into the curve's (smoothstep weight); farther below, and on the unstable side of
+    the fold, it is the curve's (the same model without landmark names, where the law is not
+    applied)."""
+    from surrogate.landmarks import FOLD_LAW_BAND, FOLD_LAW_BAND_ONE_TERM
 
     c = 0.5
     meta = {"fixed_parameters": {}}
     law, plain = (Surrogate(m, BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
-                  for m in (NamedFoldLaw(c), PinnedFoldLaw(c)))
-    band = FOLD_LAW_BAND * 40.5
+                  for m in (NamedFoldLaw(c, e), PinnedFoldLaw(c)))
+    band = (FOLD_LAW_BAND if e is not None else FOLD_LAW_BAND_ONE_TERM) * 40.5
     tp = np.array([40.5 - 0.2 * band, 40.5 - 0.75 * band, 40.5 - 1.5 * band])
     d = {"lube_nm": np.ones(3), "steepness": np.ones(3)}
     a, b = law.predict(d, tp), plain.predict(d, tp)
     fly = (a["branch"] == 0) & (a["s"] <= 0.5)
     assert fly.sum(1).tolist() == [1, 1, 1]
     got, curve = a["min_spacing_nm"][fly], b["min_spacing_nm"][fly]
-    members = 6.2 + c * np.sqrt(np.array([40.6, 40.4])[:, None] - tp)
+    gap = np.array([40.6, 40.4])[:, None] - tp
+    members = 6.2 + c * np.sqrt(gap) + (e or 0.0) * gap
     exact = members.mean(0)
     assert got[0] == pytest.approx(exact[0], abs=1e-4)
     assert a["min_spacing_nm_std"][fly][0] == pytest.approx(members[:, 0].std(), abs=1e-5)
@@ -675,19 +735,27 @@ def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law()
 
 
 def test_a_landmark_table_fits_the_fold_law():
-    """Reference: states placed on d* = 6 + 0.5 sqrt(30 - TP) near an onset at TP 30, d* 6
-    (and farther ones that must not count): the table's coefficient is 0.5."""
+    """Reference: states placed on d* = 6 + 0.5 sqrt(30 - TP) + 0.1 (30 - TP) near an onset
+    at TP 30, d* 6 (and farther ones, below the band, that must not count): the table's
+    coefficients are c = 0.5 and e = 0.1; with three states in the band (too few to tell a
+    fit from noise), none.  Its start attitude is the first flying state's."""
     from surrogate.landmarks import FOLD_LAW_BAND, landmark_table
 
-    tp = np.array([0.0, 20.0, 28.6, 29.0, 29.5, 29.9])
+    tp = np.array([0.0, 20.0, 26.0, 28.6, 29.5, 29.9])
     pts = {"design_id": np.zeros(6, int), "lube_nm": np.ones(6), "branch_kind": np.array(["flying"] * 6),
-           "stable": np.ones(6, bool), "tp_nm": tp, "min_spacing_nm": 6 + 0.5 * np.sqrt(30 - tp) + (tp < 28.5) * 1.0,
-           "branch_frac": tp / 60}
+           "stable": np.ones(6, bool), "tp_nm": tp,
+           "min_spacing_nm": 6 + 0.5 * np.sqrt(30 - tp) + 0.1 * (30 - tp) + (tp < 25) * 1.0,
+           "branch_frac": tp / 60, "fh_transducer_nm": 9 - tp / 10, "pitch_urad": 50 + tp, "roll_urad": tp - 3}
     bounds = {"design_id": np.array([0]), "branch_kind": np.array(["flying"]), "stable_before": np.array([True]),
               "stable_after": np.array([False]), "tp_nm": np.array([30.0]), "min_spacing_nm": np.array([6.0])}
-    assert (1 - FOLD_LAW_BAND) * 30 < 28.6
+    assert (1 - FOLD_LAW_BAND) * 30 < 26.0 and (1 - FOLD_LAW_BAND) * 30 > 20.0
     t = landmark_table(pts, bounds, ["lube_nm"])
-    assert t["onset_fold_coef"][0] == pytest.approx(0.5, rel=1e-12)
+    assert t["onset_fold_coef"][0] == pytest.approx(0.5, rel=1e-9)
+    assert t["onset_fold_lin"][0] == pytest.approx(0.1, rel=1e-9)
+    assert (t["start_fh_transducer_nm"][0], t["start_pitch_urad"][0], t["start_roll_urad"][0]) == (9.0, 50.0, -3.0)
+    few = {k: v[[0, 1, 3, 4, 5]] if isinstance(v, np.ndarray) and len(v) == 6 else v for k, v in pts.items()}
+    t = landmark_table(few, bounds, ["lube_nm"])
+    assert np.isnan(t["onset_fold_coef"][0]) and np.isnan(t["onset_fold_lin"][0])
 
 
 def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
