@@ -78,6 +78,15 @@ GEOMETRY_FILE = "spacing_geometry.npz"
 # the kink is on the stable flying branch; past the fold and in contact the network's d* is
 # better (femto-six's held-out designs: see docs/surrogate.md)
 GEOMETRY_BLEND = (0.52, 0.62)
+# The stable flying state's d* near the onset is the fold law's (Surrogate._fold_law_states)
+# with weight 1 up to FOLD_LAW_BLEND[0] of the law's band below the onset, blended into the
+# curve's by a smoothstep to 0 at FOLD_LAW_BLEND[1]: the whole band the law was fitted in, and
+# a quarter of it beyond.  Chosen on the members' own validation designs (one member each, the
+# stable state at even TPs, mean / max): femto-six (0.5, 1) 0.0198 / 0.208 nm, (0.75, 1) 0.0196
+# / 0.208, (1, 1.25) 0.0192 / 0.195, (1, 1.5) 0.0192 / 0.195, (1.25, 1.75) 0.0200, (1.5, 2)
+# 0.0216; femto-small 0.0535, 0.0526, 0.0506, -, 0.0483, 0.0483 (the law still holds farther
+# below its onsets, the six-parameter set's not)
+FOLD_LAW_BLEND = (1.0, 1.25)
 
 
 class OutOfDomainWarning(UserWarning):
@@ -568,12 +577,12 @@ class Surrogate:
         :data:`~surrogate.landmarks.FOLD_LAW_BAND` of the onset (below it, on the stable
         side, s <= 1/2) each member's d* is d*_A + c sqrt(TP_A - TP) + e (TP_A - TP) from its
         landmark head (TP_A, d*_A, c = ``onset_fold_coef`` and e = ``onset_fold_lin``),
-        blended into the curve's own d* over the band's outer half (weight 1 within half the
-        band of the onset, smoothly 0 at its edge).  The law is what c and e were fitted to
+        blended into the curve's own d* beyond the band (weight 1 within it, a smoothstep to 0
+        at ``FOLD_LAW_BLEND[1]`` of it: :data:`FOLD_LAW_BLEND`).  The law is what c and e were fitted to
         (the traced states within the band), and the curve's inversion there is the weak
         spot: the fold's peak of TP(s) is steep in s, so a TP error of a few tenths of a nm
         moves the state along a branch whose d* changes fastest there (femto-six's test
-        designs at evenly spaced TPs: the worst state 0.158 -> 0.099 nm with the start's
+        designs at evenly spaced TPs: the worst state 0.158 -> 0.098 nm with the start's
         attitude pinned too, the worst ones all within 15 % of the onset before).  A model
         from before the law's second term (no e) takes e = 0 within
         :data:`~surrogate.landmarks.FOLD_LAW_BAND_ONE_TERM`, the band its c was fitted in.
@@ -593,9 +602,10 @@ class Surrogate:
         law = da + c * torch.sqrt(gap) + e * gap  # (K, n)
         ta_mean = ta.mean(0)
         x = (ta_mean - tp) / (band * ta_mean)  # 0 at the onset, 1 at the band's edge
-        r = torch.clamp(2 * x - 1, 0.0, 1.0)
-        w = 1 - r * r * (3 - 2 * r)  # smoothstep from 1 (x <= 1/2) to 0 (x >= 1)
-        w = torch.where((s <= PINS[0][0]["s"]) & (x < 1) & torch.isfinite(law).all(0), w, torch.zeros_like(w))
+        lo, hi = FOLD_LAW_BLEND
+        r = torch.clamp((x - lo) / (hi - lo), 0.0, 1.0)
+        w = 1 - r * r * (3 - 2 * r)  # smoothstep from 1 (x <= lo) to 0 (x >= hi)
+        w = torch.where((s <= PINS[0][0]["s"]) & (x < hi) & torch.isfinite(law).all(0), w, torch.zeros_like(w))
         law = torch.nan_to_num(law)
         i = self.targets.index("min_spacing_nm")
         out = stats.clone()

@@ -699,20 +699,22 @@ class NamedFoldLaw(PinnedFoldLaw):
 def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e):
     """Reference: the fold law in closed form, d* = 6.2 + c sqrt(TP_A - TP) + e (TP_A - TP)
     per member (PinnedFoldLaw's two members: onsets TP_A 40.6 and 40.4, d* 6.2 there, c, e).
-    Within half the band (FOLD_LAW_BAND of the onset's TP; a model from before the second
-    term: e = 0 within FOLD_LAW_BAND_ONE_TERM) below the onset the stable flying state's d*
-    is the members' mean of the law, its std their spread; over the band's outer half it is
-    blended into the curve's (smoothstep weight); farther below, and on the unstable side of
-    the fold, it is the curve's (the same model without landmark names, where the law is not
-    applied)."""
+    Within FOLD_LAW_BLEND[0] of the band (FOLD_LAW_BAND of the onset's TP; a model from
+    before the second term: e = 0 within FOLD_LAW_BAND_ONE_TERM) below the onset the stable
+    flying state's d* is the members' mean of the law, its std their spread; from there to
+    FOLD_LAW_BLEND[1] of the band it is blended into the curve's (smoothstep weight, 1/2
+    half-way); farther below, and on the unstable side of the fold, it is the curve's (the
+    same model without landmark names, where the law is not applied)."""
     from surrogate.landmarks import FOLD_LAW_BAND, FOLD_LAW_BAND_ONE_TERM
+    from surrogate.predict import FOLD_LAW_BLEND
 
     c = 0.5
     meta = {"fixed_parameters": {}}
     law, plain = (Surrogate(m, BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
                   for m in (NamedFoldLaw(c, e), PinnedFoldLaw(c)))
     band = (FOLD_LAW_BAND if e is not None else FOLD_LAW_BAND_ONE_TERM) * 40.5
-    tp = np.array([40.5 - 0.2 * band, 40.5 - 0.75 * band, 40.5 - 1.5 * band])
+    lo, hi = FOLD_LAW_BLEND
+    tp = 40.5 - band * np.array([0.4 * lo, (lo + hi) / 2, 1.2 * hi])
     d = {"lube_nm": np.ones(3), "steepness": np.ones(3)}
     a, b = law.predict(d, tp), plain.predict(d, tp)
     fly = (a["branch"] == 0) & (a["s"] <= 0.5)
@@ -723,9 +725,7 @@ def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e
     exact = members.mean(0)
     assert got[0] == pytest.approx(exact[0], abs=1e-4)
     assert a["min_spacing_nm_std"][fly][0] == pytest.approx(members[:, 0].std(), abs=1e-5)
-    r = 2 * 0.75 - 1
-    w = 1 - r * r * (3 - 2 * r)
-    assert got[1] == pytest.approx(w * exact[1] + (1 - w) * curve[1], abs=1e-4)
+    assert got[1] == pytest.approx(0.5 * exact[1] + 0.5 * curve[1], abs=1e-4)
     assert got[2] == pytest.approx(curve[2], abs=1e-6)
     assert abs(curve[0] - exact[0]) > 1e-3  # (the law changes something there)
     other = ~fly & np.isfinite(a["min_spacing_nm"])  # the unstable side and the contact branch: the curve's
