@@ -46,3 +46,9 @@ data:
   designs: null           # only these design ids (an active learner's selection)
   val_seed: null          # other validation designs (the ensemble gives member K val_seed K)
   boundary_data: datasets/femto-boundaries  # onsets and ends of 512 more designs for the landmark head (null: none)
+  # the fold law d* - d*_A = sum_k a_k (TP_A - TP)^(k/2), k = 1..4, over the whole stable flying branch
+  # (band 1 of the onset's TP): it fits femto-small's traced branches to 0.009 nm, and a quadratic in the
+  # log design predicts it to 0.002 nm leave-one-out (the six-parameter set keeps 2 terms within 15 %:
+  # its d* has kinks at low TP where the minimum changes corners)
+  fold_law_terms: 4
+  fold_law_band: 1.0

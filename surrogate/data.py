@@ -42,10 +42,12 @@ from surrogate.columns import (  # noqa: F401  (re-exported: the names data user
 from surrogate.landmarks import (
     CONTACT_KNOTS,
     FLYING_KNOTS,
-    LANDMARKS,
+    FOLD_LAW_BAND,
+    FOLD_LAW_DEFAULT_TERMS,
     design_features,
     landmark_table,
     landmark_transform,
+    model_landmarks,
 )
 
 # the change of stability is placed at least this fraction of the gap from either point
@@ -285,13 +287,22 @@ class EquilibriumDataModule(L.LightningDataModule):
     ``boundary_data``: a boundaries-mode dataset of the same slider and design space
     (:func:`boundary_landmarks`) whose designs' onsets and ends join the landmark head's
     data, split into train / val / test like the main designs (``boundary_splits``; its
-    test designs are a second held-out set of boundaries)."""
+    test designs are a second held-out set of boundaries).
+    ``fold_law_terms``, ``fold_law_band``: the fold law's number of terms and the band below
+    the onset (a fraction of its TP) it is fitted in and applied in
+    (:func:`~surrogate.landmarks.landmark_table`; the model keeps them in its normalization,
+    ``fold_law``): two terms within 15 % by default, four over the whole stable flying branch
+    (band 1) where d*(TP) is smooth there (femto-small, ``configs/default.yaml``)."""
 
     def __init__(self, path: str = "datasets/femto-small", inputs=None, targets=DEFAULT_TARGETS,
                  batch_size: int = 256, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0,
                  num_workers: int = 0, max_designs: int | None = None, designs: list[int] | None = None,
-                 val_seed: int | None = None, boundary_data: str | None = None):
+                 val_seed: int | None = None, boundary_data: str | None = None,
+                 fold_law_terms: int = FOLD_LAW_DEFAULT_TERMS, fold_law_band: float = FOLD_LAW_BAND):
         super().__init__()
+        model_landmarks(fold_law_terms)  # (a clear error for a bad number, before any data is read)
+        if not 0.0 < fold_law_band <= 1.0:
+            raise ValueError(f"fold_law_band must be in (0, 1] (a fraction of the onset's TP), got {fold_law_band!r}")
         # the model's hparams record the inputs and targets (the CLI links them to these)
         self.save_hyperparameters(ignore=["inputs", "targets"])
         self.path = Path(path)
@@ -335,7 +346,7 @@ class EquilibriumDataModule(L.LightningDataModule):
         stable = pts["stable"].astype(np.float64)
         masks = {k: np.isin(pts["design_id"], ids) for k, ids in self.splits.items()}
         design = [c for c in self.inputs if c not in BRANCH_COORDINATES]
-        lm = landmark_table(pts, bounds, design)
+        lm = landmark_table(pts, bounds, design, hp.fold_law_band, hp.fold_law_terms)
         if hp.boundary_data:
             extra = boundary_landmarks(hp.boundary_data, design, meta)
             if self.boundary_splits is None:
@@ -346,7 +357,9 @@ class EquilibriumDataModule(L.LightningDataModule):
                    for k, v in self.splits.items()}  # the landmark table's designs per split
         dx = (design_features(design, np.stack([lm[c] for c in design], 1)) if design
               else np.zeros((len(lm["design_id"]), 0)))
-        ly = landmark_transform(np.stack([lm[c] for c in LANDMARKS], 1))
+        names = model_landmarks(hp.fold_law_terms)
+        ly = landmark_transform(np.stack([lm[c] for c in names], 1), names,
+                                {"band": hp.fold_law_band, "terms": hp.fold_law_terms})
         if self.normalization is None:
             tr = masks["train"]
             ltr = np.isin(lm["design_id"], lsplits["train"])
@@ -355,7 +368,8 @@ class EquilibriumDataModule(L.LightningDataModule):
                 "x_mean": x[tr].mean(0).tolist(), "x_std": np.maximum(x[tr].std(0), 1e-12).tolist(),
                 "y_mean": y[tr].mean(0).tolist(), "y_std": np.maximum(y[tr].std(0), 1e-12).tolist(),
                 # the landmark head: log design parameters in, transformed landmarks out
-                "design_inputs": design, "landmarks": list(LANDMARKS),
+                "design_inputs": design, "landmarks": list(names),
+                "fold_law": {"band": float(hp.fold_law_band), "terms": int(hp.fold_law_terms)},
                 "d_mean": _finite_stat(dx[ltr], np.mean, 0.0), "d_std": _finite_stat(dx[ltr], np.std, 1.0),
                 "l_mean": _finite_stat(ly[ltr], np.mean, 0.0), "l_std": _finite_stat(ly[ltr], np.std, 1.0),
                 # a landmark no training design has (no onset in range, no contact_up) is not predicted

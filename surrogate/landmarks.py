@@ -37,13 +37,22 @@ import torch
 # surface, d* there follows: ``surrogate.Surrogate._eval``)
 LANDMARKS = ("onset_tp_nm", "onset_min_spacing_nm", "end_tp_nm", "end_min_spacing_nm",
              "start_tp_nm", "start_min_spacing_nm", "top_tp_nm", "top_min_spacing_nm", "onset_fold_coef",
-             "onset_fold_lin", "start_fh_transducer_nm", "start_pitch_urad", "start_roll_urad")
-LANDMARK_LOG = (True, False, True, False, False, False, False, False, False, False, False, False, False)
+             "onset_fold_lin", "start_fh_transducer_nm", "start_pitch_urad", "start_roll_urad",
+             "onset_fold_3", "onset_fold_4")
+LANDMARK_LOG = (True, False, True, False, False, False, False, False, False, False, False, False, False, False,
+                False)
 START_ATTITUDE = ("fh_transducer_nm", "pitch_urad", "roll_urad")  # the start_* landmarks' targets
-# The band below the onset (a fraction of its TP) the fold law is fitted in and applied in.
-# The two-term law fits femto-six's traced states within 15 % of the onset to 0.016 nm
-# (max), the one-term law (e = 0) only within 2.5 % (0.02 nm; 0.13-0.35 nm 5-15 % below it)
+# The fold law's coefficients, of (TP_A - TP)^(k/2), k = 1, 2, ...: a law of n terms has the
+# first n (a model has the landmarks :func:`model_landmarks` of its number of terms)
+FOLD_LAW_TERMS = ("onset_fold_coef", "onset_fold_lin", "onset_fold_3", "onset_fold_4")
+# The band below the onset (a fraction of its TP) the fold law is fitted in and applied in,
+# and its number of terms, unless the data say otherwise (``--data.fold_law_band``,
+# ``--data.fold_law_terms``).  The two-term law fits femto-six's traced states within 15 % of
+# the onset to 0.016 nm (max), the one-term law (e = 0) only within 2.5 % (0.02 nm; 0.13-0.35
+# nm 5-15 % below it); four terms fit femto-small's whole stable flying branch (band 1) to
+# 0.009 nm, but not femto-six's, whose d* has kinks at low TP where the minimum changes corners
 FOLD_LAW_BAND = 0.15
+FOLD_LAW_DEFAULT_TERMS = 2
 # the band of a model from before the law's second term (its c is the one-term fit within it)
 FOLD_LAW_BAND_ONE_TERM = 0.05
 # the law is applied only where the head's baseline fits c to this fraction of its mean (rms)
@@ -77,15 +86,26 @@ def first_loss_row(bounds: dict, design_id, kind: str) -> int | None:
     return int(r[0]) if len(r) else None
 
 
-def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
+def model_landmarks(fold_law_terms: int = FOLD_LAW_DEFAULT_TERMS) -> tuple[str, ...]:
+    """The landmarks of a model whose fold law has ``fold_law_terms`` terms (1-4): the
+    :data:`LANDMARKS` up to the start's attitude, and the law's coefficients past the second."""
+    if fold_law_terms not in range(1, len(FOLD_LAW_TERMS) + 1):
+        raise ValueError(f"fold_law_terms must be 1..{len(FOLD_LAW_TERMS)}, got {fold_law_terms!r}")
+    base = LANDMARKS[:LANDMARKS.index("start_roll_urad") + 1]
+    return base + FOLD_LAW_TERMS[2:fold_law_terms]
+
+
+def landmark_table(pts: dict, bounds: dict, parameters, fold_law_band: float = FOLD_LAW_BAND,
+                   fold_law_terms: int = FOLD_LAW_DEFAULT_TERMS) -> dict:
     """One row per design of ``pts`` (with ``branch_frac``): ``design_id``, the design
     ``parameters`` and the :data:`LANDMARKS`: from the dataset's boundaries the first loss
     of stability on the flying branch (onset) and on ``contact_down`` (end); from its points
     the flying branch's first (start, ``branch_frac`` 0) and ``contact_up``'s last (top,
     ``branch_frac`` 1) with the start's attitude (:data:`START_ATTITUDE`, where ``pts`` has
-    those columns), and the fold law's coefficients (:func:`fold_law_coefficients`, from the
-    stable flying points within :data:`FOLD_LAW_BAND` of the onset's TP, at least 4).  NaN
-    where a design has none."""
+    those columns), and the fold law's ``fold_law_terms`` coefficients
+    (:func:`fold_law_coefficients`, from the stable flying points within ``fold_law_band`` of
+    the onset's TP, at least two more than the terms; the other :data:`FOLD_LAW_TERMS` NaN).
+    NaN where a design has none."""
     ids = np.unique(pts["design_id"])
     first = np.array([np.flatnonzero(pts["design_id"] == i)[0] for i in ids], dtype=int)
     out = {"design_id": ids, **{p: np.asarray(pts[p][first], float) for p in parameters}}
@@ -111,28 +131,51 @@ def landmark_table(pts: dict, bounds: dict, parameters) -> dict:
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
     for a in START_ATTITUDE:
         out[f"start_{a}"] = att[a]
-    coef = np.full((len(ids), 2), np.nan)
+    if not 0.0 < fold_law_band <= 1.0:
+        raise ValueError(f"fold_law_band must be in (0, 1] (a fraction of the onset's TP), got {fold_law_band!r}")
+    model_landmarks(fold_law_terms)  # (checks the number)
+    n = fold_law_terms
+    coef = np.full((len(ids), len(FOLD_LAW_TERMS)), np.nan)
     for j, i in enumerate(ids):
         ta, da = out["onset_tp_nm"][j], out["onset_min_spacing_nm"][j]
         if not np.isfinite(ta):
             continue
         r = np.flatnonzero((pts["design_id"] == i) & (pts["branch_kind"] == "flying") & pts["stable"].astype(bool)
-                           & (pts["tp_nm"] < ta) & (pts["tp_nm"] >= (1 - FOLD_LAW_BAND) * ta))
-        if len(r) >= 4:
-            coef[j] = fold_law_coefficients(pts["tp_nm"][r], pts["min_spacing_nm"][r], ta, da)
-    out["onset_fold_coef"], out["onset_fold_lin"] = coef[:, 0], coef[:, 1]
+                           & (pts["tp_nm"] < ta) & (pts["tp_nm"] >= (1 - fold_law_band) * ta))
+        if len(r) >= n + 2:
+            coef[j, :n] = fold_law_coefficients(pts["tp_nm"][r], pts["min_spacing_nm"][r], ta, da, n)
+    for k, name in enumerate(FOLD_LAW_TERMS):
+        out[name] = coef[:, k]
     return out
 
 
-def fold_law_coefficients(tp, ds, onset_tp: float, onset_ds: float) -> tuple[float, float]:
-    """Least-squares (c, e) of d* - d*_A = c sqrt(TP_A - TP) + e (TP_A - TP) over stable
-    flying states (TP < TP_A) near a fold at (TP_A, d*_A); NaN where they do not determine both."""
+def fold_law_coefficients(tp, ds, onset_tp: float, onset_ds: float, terms: int = 2) -> tuple[float, ...]:
+    """Least-squares coefficients a_1..a_n (n = ``terms``) of d* - d*_A = sum_k a_k (TP_A -
+    TP)^(k/2) over stable flying states (TP < TP_A) below a fold at (TP_A, d*_A): c = a_1 and
+    e = a_2 of the two-term law; NaN where the states do not determine them all."""
     u = np.maximum(onset_tp - np.asarray(tp, float), 0.0)
-    a = np.stack([np.sqrt(u), u], 1)
-    if np.linalg.matrix_rank(a) < 2:
-        return float("nan"), float("nan")
-    c, e = np.linalg.lstsq(a, np.asarray(ds, float) - onset_ds, rcond=None)[0]
-    return float(c), float(e)
+    a = np.stack([u ** (k / 2) for k in range(1, terms + 1)], 1)
+    if np.linalg.matrix_rank(a) < terms:
+        return (float("nan"),) * terms
+    return tuple(float(v) for v in np.linalg.lstsq(a, np.asarray(ds, float) - onset_ds, rcond=None)[0])
+
+
+def fold_law_spec(names, record: dict | None = None) -> dict:
+    """{"band", "terms"} of a model's fold law: its ``record`` (the normalization's
+    ``fold_law``), or for a model from before it was recorded, by its landmark ``names``: two
+    terms within :data:`FOLD_LAW_BAND` where it has ``onset_fold_lin``, else one within
+    :data:`FOLD_LAW_BAND_ONE_TERM` (the band its c was fitted in)."""
+    if record is not None:
+        return {"band": float(record["band"]), "terms": int(record["terms"])}
+    if "onset_fold_lin" in names:
+        return {"band": FOLD_LAW_BAND, "terms": 2}
+    return {"band": FOLD_LAW_BAND_ONE_TERM, "terms": 1}
+
+
+def fold_law_value(gap, coefs):
+    """sum_k coefs[k-1] gap^(k/2): the fold law's d* - d*_A at ``gap`` = TP_A - TP >= 0 (numpy
+    or torch, coefficients broadcast against ``gap``)."""
+    return sum(c * gap ** ((k + 1) / 2) for k, c in enumerate(coefs))
 
 
 def _signed(name: str) -> bool:
@@ -177,11 +220,30 @@ def design_features(names, d):
     return np.where(mask, d, np.log(np.where(mask, 1.0, d)))
 
 
-def landmark_transform(values: np.ndarray) -> np.ndarray:
-    """(..., n_landmarks) landmarks -> the space they are fitted in (log TP at onset and end)."""
+def fold_law_powers(names, spec: dict | None = None) -> np.ndarray:
+    """Per landmark of ``names``: the power p of the onset's TP that the fold law's coefficient
+    is fitted times (a_k TP_A^(k/2): its term's d* at TP = 0, in nm), 0 for the others.  Only a
+    law of more than two terms (``spec``, :func:`fold_law_spec`) over a wide band is fitted so:
+    its coefficients are of powers up to (TP_A - TP)^2, and a small error in a_4 at TP_A = 38
+    nm is 1444 times as much d* at TP = 0 (femto-small's test design 10: 0.25 nm off fitted
+    as a_k, leave-one-out over the traced designs 0.002 nm mean fitted as a_k TP_A^(k/2))."""
+    spec = spec or fold_law_spec(names)
+    on = FOLD_LAW_TERMS[:spec["terms"]] if spec["terms"] > 2 else ()
+    return np.array([(FOLD_LAW_TERMS.index(n) + 1) / 2 if n in on else 0.0 for n in names])
+
+
+def landmark_transform(values: np.ndarray, names=None, fold_law: dict | None = None) -> np.ndarray:
+    """(..., n_landmarks) landmarks ``names`` (default: the :data:`LANDMARKS` in order) -> the
+    space they are fitted in: log TP at onset and end, and a wide fold law's coefficients
+    times TP_A^p (:func:`fold_law_powers`; the model undoes it with its own TP_A)."""
     v = np.array(values, dtype=np.float64, copy=True)
-    for i, lg in enumerate(LANDMARK_LOG):
-        if lg:
+    names = LANDMARKS[:v.shape[-1]] if names is None else tuple(names)
+    power = fold_law_powers(names, fold_law)
+    if power.any():
+        ta = v[..., names.index("onset_tp_nm")]
+        v[..., power > 0] *= ta[..., None] ** power[power > 0]
+    for i, name in enumerate(names):
+        if LANDMARK_LOG[LANDMARKS.index(name)]:
             v[..., i] = np.log(np.maximum(v[..., i], 1e-6))
     return v
 
@@ -283,7 +345,7 @@ def _select_smooth(z: np.ndarray, y: np.ndarray, n_var: int, max_degree: int,
 
 
 def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4,
-                      select: bool = True) -> dict:
+                      select: bool = True, plain=()) -> dict:
     """The landmark head's baseline: per normalized landmark (columns of ``ln``, NaN = none)
     a fit over the normalized log design ``dn``, in closed form.
 
@@ -313,6 +375,11 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
       at TP = 0 switches trailing-edge corners (held out: end TP 0.69 -> 0.21 nm, start d*
       0.131 -> 0.014 nm; ``benchmarks/landmark_kinks.py``).
 
+    The landmarks ``plain`` (column indices) get the plain fit, without the choice: the
+    coefficients of a fold law of more than two terms, collinear in their powers of TP_A - TP,
+    whose sum is the physical quantity, not each alone (least squares with the same terms and
+    ridge for each is least squares of the sum; a Huber fit or a kink of each is not).
+
     Returns ``l_poly`` (n_terms(max_degree), n_landmarks), the kink's ``l_kink_axis`` (one-hot
     (n_design, n_landmarks), zero where none), ``l_kink_at`` (n_landmarks) and ``l_kink_w``
     ((1 + n_design, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls"
@@ -331,7 +398,8 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
             continue
         z, y = dn[ok], ln[ok, j]
         n_var = int(np.sum(np.ptp(z, axis=0) > 0))  # a constant input adds no information
-        if not (select and ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, 1)) + n_var + 1)):
+        enough = ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, 1)) + n_var + 1)
+        if j in plain or not (select and enough):
             deg = max(d for d in range(max_degree + 1) if len(poly_terms(n_var, d)) <= ok.sum())
             f = poly_features(z, deg)
             coef, fits[j] = _lsq(f, y, ridge), "ls"

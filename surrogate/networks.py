@@ -21,13 +21,17 @@ from torch import nn
 from surrogate.columns import BRANCH_COORDINATES, BRANCH_INPUTS, DEFAULT_TARGETS
 from surrogate.landmarks import (
     FOLD_LAW_MAX_RESIDUAL,
+    FOLD_LAW_TERMS,
     LANDMARK_LOG,
     LANDMARK_RESIDUAL,
     LANDMARKS,
     baseline_value,
     design_features,
+    fold_law_powers,
+    fold_law_spec,
     kink_places,
     landmark_baseline,
+    model_landmarks,
     poly_terms,
 )
 
@@ -77,33 +81,52 @@ class MemberBase:
             raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
         self.inputs, self.targets = tuple(hp["inputs"]), tuple(hp["targets"])
         self.design_inputs = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
-        # the landmarks (a checkpoint of an earlier version may have fewer: its normalization names them)
-        self.landmark_names = tuple((normalization or {}).get("landmarks", LANDMARKS))
-        unknown = [c for c in self.landmark_names if c not in LANDMARKS]
-        if unknown:
-            raise ValueError(f"unknown landmark(s) {unknown}; known: {list(LANDMARKS)}")
-        n_in, n_out, n_d, n_l = len(self.inputs), len(self.targets), len(self.design_inputs), len(self.landmark_names)
+        self._hp = hp
+        n_in, n_out = len(self.inputs), len(self.targets)
         self.net = mlp(n_in, n_out + 1, hp["hidden"], hp["layers"], activation)
-        with torch.random.fork_rng():  # the point network's training does not hinge on the head's size
-            self.landmark_net = mlp(n_d, n_l, hp["landmark_hidden"], hp["landmark_layers"], activation)
-        nn.init.zeros_(self.landmark_net[-1].weight)  # the head starts as the polynomial baseline
-        nn.init.zeros_(self.landmark_net[-1].bias)
         w = torch.ones(n_out) if target_weights is None else torch.tensor(target_weights, dtype=torch.float32)
         self.register_buffer("target_weights", w / w.mean())
+        for name, n in (("x_mean", n_in), ("y_mean", n_out)):
+            self.register_buffer(name, torch.zeros(n))
+        for name, n in (("x_std", n_in), ("y_std", n_out)):
+            self.register_buffer(name, torch.ones(n))
+        # the landmarks (a checkpoint of an earlier version may have fewer: its normalization names them)
+        self._build_landmark_head((normalization or {}).get("landmarks", model_landmarks()))
+        if normalization is not None:
+            self.set_normalization(normalization)
+
+    def _build_landmark_head(self, names) -> None:
+        """The landmark head for the landmarks ``names`` (its MLP, at the baseline: zero last
+        layer) and its buffers, at their identity values until a normalization sets them."""
+        hp = self._hp
+        unknown = [c for c in names if c not in LANDMARKS]
+        if unknown:
+            raise ValueError(f"unknown landmark(s) {unknown}; known: {list(LANDMARKS)}")
+        self.landmark_names = tuple(names)
+        n_d, n_l = len(self.design_inputs), len(self.landmark_names)
+        with torch.random.fork_rng():  # the point network's training does not hinge on the head's size
+            self.landmark_net = mlp(n_d, n_l, hp["landmark_hidden"], hp["landmark_layers"], hp["activation"])
+        nn.init.zeros_(self.landmark_net[-1].weight)  # the head starts as the polynomial baseline
+        nn.init.zeros_(self.landmark_net[-1].bias)
         self.register_buffer("landmark_log", torch.tensor([LANDMARK_LOG[LANDMARKS.index(c)]
                                                            for c in self.landmark_names]))
         self.register_buffer("landmark_residual", torch.tensor([c in LANDMARK_RESIDUAL for c in self.landmark_names]))
         self.register_buffer("l_present", torch.ones(n_l, dtype=torch.bool))  # NaN out the others
-        for name, n in (("x_mean", n_in), ("y_mean", n_out), ("d_mean", n_d), ("l_mean", n_l)):
+        self.register_buffer("fold_power", torch.zeros(n_l), persistent=False)  # (set from the normalization)
+        for name, n in (("d_mean", n_d), ("l_mean", n_l)):
             self.register_buffer(name, torch.zeros(n))
-        for name, n in (("x_std", n_in), ("y_std", n_out), ("d_std", n_d), ("l_std", n_l), ("l_res", n_l)):
+        for name, n in (("d_std", n_d), ("l_std", n_l), ("l_res", n_l)):
             self.register_buffer(name, torch.ones(n))
         self.l_poly_degree = 0  # the polynomial baseline of the landmarks (none: a zero constant)
         self.register_buffer("l_poly", torch.zeros(1, n_l))
         for name, shape in _KINK_SHAPES.items():  # its kinks (none: zeros)
             self.register_buffer(name, torch.zeros(*shape(n_d, n_l)))
-        if normalization is not None:
-            self.set_normalization(normalization)
+
+    @property
+    def fold_law(self) -> dict:
+        """{"band", "terms"}: the fold law's band below the onset and number of terms, as the
+        training data fitted it (:func:`~surrogate.landmarks.fold_law_spec`)."""
+        return fold_law_spec(self.landmark_names, (self.hparams.get("normalization") or {}).get("fold_law"))
 
     # -- normalization ------------------------------------------------------------------
     def set_normalization(self, norm: dict) -> None:
@@ -115,10 +138,13 @@ class MemberBase:
             norm = {**norm, "design_inputs": list(self.design_inputs), "landmarks": list(self.landmark_names),
                   "d_mean": [0.0] * len(self.design_inputs), "d_std": [1.0] * len(self.design_inputs),
                   "l_mean": [0.0] * n_l, "l_std": [1.0] * n_l}
+        if list(norm["landmarks"]) != list(self.landmark_names) and self.hparams.get("normalization") is None:
+            self._build_landmark_head(norm["landmarks"])  # a new model takes the data's landmarks
         if list(norm["landmarks"]) != list(self.landmark_names):
             raise ValueError(f"normalization is for landmarks {norm['landmarks']}, the model has "
                              f"{list(self.landmark_names)}")
         self.hparams["normalization"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in norm.items()}
+        self.fold_power.copy_(torch.as_tensor(fold_law_powers(self.landmark_names, self.fold_law), dtype=torch.float32))
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std"):
             getattr(self, k).copy_(torch.tensor(norm[k], dtype=torch.float32))
         if "l_present" in norm:
@@ -146,11 +172,13 @@ class MemberBase:
         surrogate's) with the statistics.  The fold law's coefficient is kept only where the
         baseline fits it to within :data:`~surrogate.landmarks.FOLD_LAW_MAX_RESIDUAL` of its
         mean (rms, on these designs): otherwise the head gives NaN for it and for the law's
-        second coefficient ``onset_fold_lin``, and the law is not applied (a cubic baseline of
-        the one-term c on the six-parameter set: 31 %, where the law moved the unstable states
-        just past the fold off)."""
+        other coefficients (:data:`~surrogate.landmarks.FOLD_LAW_TERMS`), and the law is not
+        applied (a cubic baseline of the one-term c on the six-parameter set: 31 %, where the
+        law moved the unstable states just past the fold off)."""
+        joint = FOLD_LAW_TERMS[:self.fold_law["terms"]] if self.fold_law["terms"] > 2 else ()
         base = landmark_baseline(np.asarray(dn, np.float64), np.asarray(ln, np.float64),
-                                 self.hparams.get("landmark_degree", 2))
+                                 self.hparams.get("landmark_degree", 2),
+                                 plain=[j for j, n in enumerate(self.landmark_names) if n in joint])
         norm = {**self.hparams["normalization"], **base}
         if "onset_fold_coef" in self.landmark_names:
             j = self.landmark_names.index("onset_fold_coef")
@@ -158,7 +186,7 @@ class MemberBase:
             if not rel <= FOLD_LAW_MAX_RESIDUAL:
                 present = list(norm.get("l_present", [True] * len(self.landmark_names)))
                 for k, name in enumerate(self.landmark_names):
-                    if name in ("onset_fold_coef", "onset_fold_lin"):
+                    if name in FOLD_LAW_TERMS:
                         present[k] = False
                 norm["l_present"] = present
         self.set_normalization(norm)
@@ -262,13 +290,16 @@ class StackedEnsemble(nn.Module):
         keys = ("hidden", "layers", "activation", "landmark_hidden", "landmark_layers")
         hp = members[0].hparams
         for m in members[1:]:
-            if [m.hparams.get(k) for k in keys] + [m.inputs, m.targets, m.landmark_names] != [
-                    hp.get(k) for k in keys] + [members[0].inputs, members[0].targets, members[0].landmark_names]:
-                raise ValueError("ensemble members must share architecture, inputs, targets and landmarks")
+            if [m.hparams.get(k) for k in keys] + [m.inputs, m.targets, m.landmark_names, m.fold_law] != [
+                    hp.get(k) for k in keys] + [members[0].inputs, members[0].targets, members[0].landmark_names,
+                                                members[0].fold_law]:
+                raise ValueError("ensemble members must share architecture, inputs, targets, landmarks and fold law")
         self.net = _Stacked([m.net for m in members], hp["activation"])
         self.landmark_net = _Stacked([m.landmark_net for m in members], hp["activation"])
         self.design_inputs, self.landmark_names = members[0].design_inputs, members[0].landmark_names
+        self.fold_law = members[0].fold_law
         self.register_buffer("landmark_log", members[0].landmark_log.clone())
+        self.register_buffer("fold_power", members[0].fold_power.clone(), persistent=False)
         self.register_buffer("l_present", torch.stack([m.l_present for m in members])[:, None, :])  # (K, 1, n)
         for k in ("x_mean", "x_std", "y_mean", "y_std", "d_mean", "d_std", "l_mean", "l_std", "l_res", "l_kink_at",
                   "landmark_residual"):
@@ -314,4 +345,6 @@ def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:
     fitted in log; NaN for a landmark none of the training designs had)."""
     z = _landmark_head(m, (log_d - m.d_mean) / m.d_std) * m.l_std + m.l_mean
     z = torch.where(m.landmark_log, torch.exp(z), z)
+    if bool(m.fold_power.any()):  # a wide fold law's coefficients: fitted times TP_A^p
+        z = z * torch.exp(-m.fold_power * torch.log(z[..., m.landmark_names.index("onset_tp_nm"), None]))
     return torch.where(m.l_present, z, torch.full_like(z, math.nan))  # none in the training data: none

@@ -52,11 +52,12 @@ import torch
 from surrogate import store
 from surrogate.columns import BRANCH_COORDINATES, BRANCHES
 from surrogate.landmarks import (
-    FOLD_LAW_BAND,
-    FOLD_LAW_BAND_ONE_TERM,
+    FOLD_LAW_TERMS,
     PINS,
     START_ATTITUDE,
     START_PIN_STRETCH,
+    fold_law_spec,
+    fold_law_value,
     pin_curves,
 )
 from surrogate.networks import MemberBase, StackedEnsemble
@@ -573,33 +574,33 @@ class Surrogate:
         return self._calibrated(out)
 
     def _fold_law_states(self, uniq, u, tp, s, stats):
-        """d* of the stable flying states near the onset from the fold law: at a TP within
-        :data:`~surrogate.landmarks.FOLD_LAW_BAND` of the onset (below it, on the stable
-        side, s <= 1/2) each member's d* is d*_A + c sqrt(TP_A - TP) + e (TP_A - TP) from its
-        landmark head (TP_A, d*_A, c = ``onset_fold_coef`` and e = ``onset_fold_lin``),
-        blended into the curve's own d* beyond the band (weight 1 within it, a smoothstep to 0
-        at ``FOLD_LAW_BLEND[1]`` of it: :data:`FOLD_LAW_BLEND`).  The law is what c and e were fitted to
-        (the traced states within the band), and the curve's inversion there is the weak
-        spot: the fold's peak of TP(s) is steep in s, so a TP error of a few tenths of a nm
-        moves the state along a branch whose d* changes fastest there (femto-six's test
-        designs at evenly spaced TPs: the worst state 0.158 -> 0.098 nm with the start's
-        attitude pinned too, the worst ones all within 15 % of the onset before).  A model
-        from before the law's second term (no e) takes e = 0 within
-        :data:`~surrogate.landmarks.FOLD_LAW_BAND_ONE_TERM`, the band its c was fitted in.
-        ``stats`` (n, T, 2): mean and spread of the states at queries ``tp``
-        (n,) of designs ``uniq[u]`` at ``s``; unchanged where a member has no law (no c:
-        NaN), or the model no landmark head or no d*."""
+        """d* of the stable flying states near the onset from the fold law: at a TP within the
+        law's band below the onset (on the stable side, s <= 1/2; the model's ``fold_law``,
+        :func:`~surrogate.landmarks.fold_law_spec`: :data:`~surrogate.landmarks.FOLD_LAW_BAND`
+        by default) each member's d* is d*_A + sum_k a_k (TP_A - TP)^(k/2) from its landmark
+        head (TP_A, d*_A and the law's coefficients :data:`~surrogate.landmarks.FOLD_LAW_TERMS`:
+        c = ``onset_fold_coef``, e = ``onset_fold_lin``, ...), blended into the curve's own d*
+        beyond the band (weight 1 within it, a smoothstep to 0 at ``FOLD_LAW_BLEND[1]`` of it:
+        :data:`FOLD_LAW_BLEND`).  The law is what its coefficients were fitted to (the traced
+        states within the band), and the curve's inversion near the fold is the weak spot: the
+        fold's peak of TP(s) is steep in s, so a TP error of a few tenths of a nm moves the
+        state along a branch whose d* changes fastest there (femto-six's test designs at evenly
+        spaced TPs: the worst state 0.158 -> 0.098 nm with two terms within 15 % and the
+        start's attitude pinned too).  With four terms over the whole stable flying branch
+        (band 1, femto-small) the branch's d* is the law's throughout.  ``stats`` (n, T, 2):
+        mean and spread of the states at queries ``tp`` (n,) of designs ``uniq[u]`` at ``s``;
+        unchanged where a member has no law (no c: NaN), or the model no landmark head or no
+        d*."""
         names = getattr(self.model, "landmark_names", ())
         if "onset_fold_coef" not in names or "min_spacing_nm" not in self.targets or not len(u):
             return stats
         with torch.inference_mode():
             lmk = self.model.landmarks(uniq)[:, u]  # (K, n, L)
-        ta, da, c = (lmk[..., names.index(n)] for n in ("onset_tp_nm", "onset_min_spacing_nm", "onset_fold_coef"))
-        two_term = "onset_fold_lin" in names
-        e = lmk[..., names.index("onset_fold_lin")] if two_term else torch.zeros_like(c)
-        band = FOLD_LAW_BAND if two_term else FOLD_LAW_BAND_ONE_TERM
-        gap = torch.clamp(ta - tp, min=0.0)
-        law = da + c * torch.sqrt(gap) + e * gap  # (K, n)
+        ta, da = (lmk[..., names.index(n)] for n in ("onset_tp_nm", "onset_min_spacing_nm"))
+        spec = getattr(self.model, "fold_law", None) or fold_law_spec(names)  # (a hand-made model: by its landmarks)
+        band = spec["band"]
+        coefs = [lmk[..., names.index(n)] for n in FOLD_LAW_TERMS[:spec["terms"]]]
+        law = da + fold_law_value(torch.clamp(ta - tp, min=0.0), coefs)  # (K, n)
         ta_mean = ta.mean(0)
         x = (ta_mean - tp) / (band * ta_mean)  # 0 at the onset, 1 at the band's edge
         lo, hi = FOLD_LAW_BLEND

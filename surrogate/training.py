@@ -298,7 +298,8 @@ def choose_landmark_residuals(members: list, dm: EquilibriumDataModule) -> dict:
     for k, m in enumerate(members):
         rows = np.isin(lm["design_id"], member_val_designs(dm, k))
         d = np.stack([lm[c][rows] for c in m.design_inputs], 1)
-        target = torch.as_tensor(landmark_transform(np.stack([lm[c][rows] for c in m.landmark_names], 1)),
+        target = torch.as_tensor(landmark_transform(np.stack([lm[c][rows] for c in m.landmark_names], 1),
+                                                    m.landmark_names, m.fold_law),
                                  dtype=torch.float32)
         with torch.no_grad():
             zn = (torch.as_tensor(design_features(m.design_inputs, d), dtype=torch.float32) - m.d_mean) / m.d_std

@@ -209,3 +209,44 @@ def test_the_boundaries_positions_separate_the_stability_labels(name):
     assert not np.any(con & stable & below)  # stable from the end up to the jump
     assert not np.any(con & ~stable & ~below & (s < CONTACT_KNOTS[2]))
     assert np.sum(fly & ~stable) > 100 and np.sum(con & ~stable & below) >= 32
+
+
+def test_a_four_term_fold_law_over_the_whole_branch_predicts_held_out_flying_states():
+    """Reference: the solver's traced states of femto-small's held-out test designs (which
+    the baseline never sees).  With ``fold_law_terms=4, fold_law_band=1`` (configs/default.yaml)
+    the landmark head's closed-form baseline alone -- the law d* - d*_A = sum_k a_k (TP_A -
+    TP)^(k/2), its coefficients fitted as a_k TP_A^(k/2) by plain least squares of the log
+    design -- gives every stable flying state of those designs, TP = 0 to the onset, to 0.03 nm
+    (0.005 mean; the branch network alone: 0.023 mean, 0.12 max), at the solver's onset (TP_A,
+    d*_A; the head's own, with its learned residual, is 0.002 nm off in TP).  Also: the model's
+    landmarks and fold law are the data's, and bad settings are refused by name."""
+    import torch
+
+    from surrogate.landmarks import FOLD_LAW_TERMS, fold_law_value, model_landmarks
+    from surrogate.model import SurrogateMLP
+
+    for bad in ({"fold_law_terms": 5}, {"fold_law_terms": 0}, {"fold_law_band": 0.0}, {"fold_law_band": 1.5}):
+        with pytest.raises(ValueError, match="fold_law_"):
+            EquilibriumDataModule("datasets/femto-small", **bad)
+    dm = EquilibriumDataModule(str(Path(__file__).resolve().parents[1] / "datasets" / "femto-small"),
+                               fold_law_terms=4, fold_law_band=1.0)
+    dm.setup("fit")
+    assert dm.normalization["landmarks"] == list(model_landmarks(4))
+    m = SurrogateMLP(inputs=dm.inputs, targets=dm.targets, hidden=8, layers=1)  # a new model: 13 landmarks
+    m.set_normalization(dm.normalization)  # takes the data's 15
+    assert m.landmark_names == model_landmarks(4) and m.fold_law == {"band": 1.0, "terms": 4}
+    m.fit_landmark_baseline(*dm.train_landmarks)
+    cols, errs = dm.columns, []
+    for d in dm.splits["test"]:
+        k = np.flatnonzero((cols["design_id"] == d) & (cols["branch_contact"] < 0.5) & cols["stable"].astype(bool))
+        x = torch.tensor([[cols[c][k[0]] for c in m.design_inputs]], dtype=torch.float64).float()
+        lmk = m.landmarks_physical(x)[0].double().numpy()
+        row = np.flatnonzero(dm.landmark_columns["design_id"] == d)[0]  # the solver's onset: the law's own error
+        ta, da = (dm.landmark_columns[c][row] for c in ("onset_tp_nm", "onset_min_spacing_nm"))
+        k = k[cols["tp_nm"][k] < ta]
+        coefs = [lmk[m.landmark_names.index(n)] for n in FOLD_LAW_TERMS]
+        law = da + fold_law_value(np.maximum(ta - cols["tp_nm"][k], 0.0), coefs)
+        errs.append(np.abs(law - cols["min_spacing_nm"][k]))
+    e = np.concatenate(errs)
+    print(f"law at held-out states: mean {e.mean():.4f} max {e.max():.4f} nm ({len(e)} states)")
+    assert len(e) > 100 and e.max() < 0.03 and e.mean() < 0.005

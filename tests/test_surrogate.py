@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, EquilibriumDataModule, add_branch_frac
-from surrogate.landmarks import LANDMARKS
+from surrogate.landmarks import LANDMARKS, model_landmarks
 from surrogate.model import SurrogateMLP
 from surrogate.predict import Surrogate
 from surrogate.store import load_checkpoint
@@ -67,7 +67,7 @@ def test_model_forward_backward_shapes():
     x, y, st = torch.randn(8, N_IN), torch.randn(8, N_T), torch.randint(0, 2, (8,)).float()
     out = m(x)
     assert out.shape == (8, N_T + 1)
-    lm = torch.randn(5, len(LANDMARKS))
+    lm = torch.randn(5, len(m.landmark_names))
     lm[0, 2] = float("nan")  # a design without an end
     m._landmark_data = {"train": (torch.randn(5, 2), lm)}
     with warnings.catch_warnings():
@@ -78,7 +78,7 @@ def test_model_forward_backward_shapes():
     assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in m.parameters())
     targets, p = m.predict_physical(x)
     assert targets.shape == (8, N_T) and p.shape == (8,) and ((p >= 0) & (p <= 1)).all()
-    assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, len(LANDMARKS))
+    assert m.landmarks_physical(torch.ones(3, 2)).shape == (3, len(m.landmark_names))
 
 
 def test_landmark_baseline_recovers_polynomials_and_picks_the_degree_by_count():
@@ -596,7 +596,7 @@ class PinnedStartAttitude(PinnedEnds):
     """PinnedEnds with named landmarks and the start's attitude: fh 9, pitch 90, roll 2 (the
     network: fh = d* + 1 = 11 +- DELTA, pitch 100, roll 0), no fold law (c, e NaN)."""
 
-    landmark_names = LANDMARKS
+    landmark_names = model_landmarks()
 
     def landmarks(self, d):
         b = super().landmarks(d)
@@ -685,19 +685,30 @@ class NamedFoldLaw(PinnedFoldLaw):
     coefficient ``e`` (None: a model from before it, nine landmarks): its stable flying states
     near the onset then take d* from the fold law."""
 
-    def __init__(self, c, e=None):
+    def __init__(self, c, e=None, more=None):
         super().__init__(c)
-        self.e = e
+        self.e, self.more = e, more
         self.landmark_names = LANDMARKS[:9] if e is None else LANDMARKS[:10]
+        if more is not None:  # a law of four terms (a_3, a_4 = more) within half the onset's TP
+            self.landmark_names, self.fold_law = model_landmarks(4), {"band": 0.5, "terms": 4}
 
     def landmarks(self, d):
         b = super().landmarks(d)
-        return b if self.e is None else torch.cat([b, torch.full_like(b[..., :1], self.e)], -1)
+        if self.e is None:
+            return b
+        one = torch.ones_like(b[..., :1])
+        b = torch.cat([b, self.e * one], -1)
+        if self.more is not None:  # (the start's attitude NaN: not pinned)
+            b = torch.cat([b, math.nan * one, math.nan * one, math.nan * one, self.more[0] * one,
+                           self.more[1] * one], -1)
+        return b
 
 
-@pytest.mark.parametrize("e", [0.1, None])
-def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e):
+@pytest.mark.parametrize("e, more", [(0.1, None), (None, None), (0.1, (-0.01, 2e-4))])
+def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e, more):
     """Reference: the fold law in closed form, d* = 6.2 + c sqrt(TP_A - TP) + e (TP_A - TP)
+    (+ a_3 (TP_A - TP)^1.5 + a_4 (TP_A - TP)^2, ``more``: a law of four terms, its band the
+    model's own, 0.5)
     per member (PinnedFoldLaw's two members: onsets TP_A 40.6 and 40.4, d* 6.2 there, c, e).
     Within FOLD_LAW_BLEND[0] of the band (FOLD_LAW_BAND of the onset's TP; a model from
     before the second term: e = 0 within FOLD_LAW_BAND_ONE_TERM) below the onset the stable
@@ -705,14 +716,14 @@ def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e
     FOLD_LAW_BLEND[1] of the band it is blended into the curve's (smoothstep weight, 1/2
     half-way); farther below, and on the unstable side of the fold, it is the curve's (the
     same model without landmark names, where the law is not applied)."""
-    from surrogate.landmarks import FOLD_LAW_BAND, FOLD_LAW_BAND_ONE_TERM
+    from surrogate.landmarks import FOLD_LAW_BAND, FOLD_LAW_BAND_ONE_TERM, fold_law_value
     from surrogate.predict import FOLD_LAW_BLEND
 
     c = 0.5
     meta = {"fixed_parameters": {}}
     law, plain = (Surrogate(m, BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta)
-                  for m in (NamedFoldLaw(c, e), PinnedFoldLaw(c)))
-    band = (FOLD_LAW_BAND if e is not None else FOLD_LAW_BAND_ONE_TERM) * 40.5
+                  for m in (NamedFoldLaw(c, e, more), PinnedFoldLaw(c)))
+    band = (0.5 if more else FOLD_LAW_BAND if e is not None else FOLD_LAW_BAND_ONE_TERM) * 40.5
     lo, hi = FOLD_LAW_BLEND
     tp = 40.5 - band * np.array([0.4 * lo, (lo + hi) / 2, 1.2 * hi])
     d = {"lube_nm": np.ones(3), "steepness": np.ones(3)}
@@ -721,7 +732,7 @@ def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e
     assert fly.sum(1).tolist() == [1, 1, 1]
     got, curve = a["min_spacing_nm"][fly], b["min_spacing_nm"][fly]
     gap = np.array([40.6, 40.4])[:, None] - tp
-    members = 6.2 + c * np.sqrt(gap) + (e or 0.0) * gap
+    members = 6.2 + fold_law_value(gap, (c, e or 0.0, *(more or ())))
     exact = members.mean(0)
     assert got[0] == pytest.approx(exact[0], abs=1e-4)
     assert a["min_spacing_nm_std"][fly][0] == pytest.approx(members[:, 0].std(), abs=1e-5)
@@ -756,6 +767,77 @@ def test_a_landmark_table_fits_the_fold_law():
     few = {k: v[[0, 1, 3, 4, 5]] if isinstance(v, np.ndarray) and len(v) == 6 else v for k, v in pts.items()}
     t = landmark_table(few, bounds, ["lube_nm"])
     assert np.isnan(t["onset_fold_coef"][0]) and np.isnan(t["onset_fold_lin"][0])
+
+
+def test_a_landmark_table_fits_a_fold_law_of_four_terms_over_the_whole_branch():
+    """Reference: states placed exactly on d* = 6 + sum_k a_k (30 - TP)^(k/2), a = (0.5, 0.1,
+    -0.01, 2e-4), from TP = 0 to just below an onset at TP 30, d* 6: with ``fold_law_terms=4``
+    and ``fold_law_band=1`` the table recovers a (to rounding); with five states in the band (too
+    few for four coefficients and a check), none; a band outside (0, 1], refused."""
+    from surrogate.landmarks import FOLD_LAW_TERMS, fold_law_value, landmark_table
+
+    a = (0.5, 0.1, -0.01, 2e-4)
+    tp = np.array([0.0, 4.0, 9.0, 15.0, 21.0, 26.0, 29.0, 29.9])
+    n = len(tp)
+    pts = {"design_id": np.zeros(n, int), "lube_nm": np.ones(n), "branch_kind": np.array(["flying"] * n),
+           "stable": np.ones(n, bool), "tp_nm": tp, "min_spacing_nm": 6 + fold_law_value(30 - tp, a),
+           "branch_frac": tp / 60}
+    bounds = {"design_id": np.array([0]), "branch_kind": np.array(["flying"]), "stable_before": np.array([True]),
+              "stable_after": np.array([False]), "tp_nm": np.array([30.0]), "min_spacing_nm": np.array([6.0])}
+    t = landmark_table(pts, bounds, ["lube_nm"], fold_law_band=1.0, fold_law_terms=4)
+    np.testing.assert_allclose([t[k][0] for k in FOLD_LAW_TERMS], a, rtol=1e-6, atol=1e-12)
+    two = landmark_table(pts, bounds, ["lube_nm"], fold_law_band=1.0)  # (two terms: a least-squares fit, no e of 0.1)
+    assert np.isnan(two["onset_fold_3"][0]) and abs(two["onset_fold_lin"][0] - 0.1) > 1e-3
+    few = {k: v[3:] if isinstance(v, np.ndarray) and len(v) == n else v for k, v in pts.items()}
+    t = landmark_table(few, bounds, ["lube_nm"], fold_law_band=1.0, fold_law_terms=4)
+    assert all(np.isnan(t[k][0]) for k in FOLD_LAW_TERMS)
+    with pytest.raises(ValueError, match="fold_law_band"):
+        landmark_table(pts, bounds, ["lube_nm"], fold_law_band=0.0)
+
+
+def test_a_wide_fold_laws_coefficients_are_fitted_times_the_onsets_tp_and_back():
+    """Reference: the transform's definition.  A law of more than two terms has its
+    coefficients a_k in the fitted space as a_k TP_A^(k/2) (TP_A the same row's onset, whose
+    own fitted value is its log); a two-term law and the other landmarks are as before; the
+    model's head undoes it with its own TP_A (a baseline that is exactly the table: the
+    identity round trip)."""
+    import torch
+
+    from surrogate.landmarks import fold_law_powers, landmark_transform, model_landmarks
+    from surrogate.networks import _landmarks_physical
+
+    names = model_landmarks(4)
+    spec = {"band": 1.0, "terms": 4}
+    p = fold_law_powers(names, spec)
+    assert [p[names.index(n)] for n in ("onset_fold_coef", "onset_fold_lin", "onset_fold_3", "onset_fold_4")] == \
+        [0.5, 1.0, 1.5, 2.0] and p.sum() == 5.0
+    assert not fold_law_powers(model_landmarks(2), {"band": 0.15, "terms": 2}).any()
+    rng = np.random.default_rng(1)
+    v = rng.uniform(0.5, 3.0, (4, len(names)))
+    v[:, 0] = [10.0, 20.0, 30.0, 40.0]
+    z = landmark_transform(v, names, spec)
+    np.testing.assert_allclose(z[:, 0], np.log(v[:, 0]))
+    np.testing.assert_allclose(z[:, names.index("onset_fold_4")], v[:, names.index("onset_fold_4")] * v[:, 0] ** 2)
+    np.testing.assert_allclose(z[:, 1], v[:, 1])
+    np.testing.assert_allclose(landmark_transform(v[:, :13], model_landmarks(2), None), landmark_transform(v[:, :13]))
+
+    class Head:  # a head whose output is the fitted values themselves
+        landmark_names = names
+        d_mean, d_std = torch.zeros(1), torch.ones(1)
+        l_mean, l_std = torch.zeros(len(names)), torch.ones(len(names))
+        landmark_log = torch.tensor([i in (0, 2) for i in range(len(names))])
+        l_present = torch.ones(len(names), dtype=torch.bool)
+        fold_power = torch.as_tensor(p, dtype=torch.float32)
+
+    import surrogate.networks as nets
+
+    keep = nets._landmark_head
+    nets._landmark_head = lambda m, zn: torch.as_tensor(z, dtype=torch.float32)
+    try:
+        back = _landmarks_physical(Head(), torch.zeros(4, 1)).double().numpy()
+    finally:
+        nets._landmark_head = keep
+    np.testing.assert_allclose(back, v, rtol=1e-5)
 
 
 def test_branch_ends_are_continued_to_the_ends_of_the_tp_range():
