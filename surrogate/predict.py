@@ -424,12 +424,19 @@ class Surrogate:
     def branch_curves(self, designs, n: int = 256) -> dict:
         """Each branch evaluated on ``n`` positions s in [0, 1]: ``{"flying": {...}, "contact": {...}}``
         with ``s`` (n,), and (N, n) arrays: each target's mean and ``_std``, ``p_stable``;
-        and the domain flags ``in_domain``, ``in_domain_<name>`` (N) as in :meth:`predict`."""
+        and the domain flags ``in_domain``, ``in_domain_<name>`` (N) as in :meth:`predict`.
+        On the stable flying part d* is, as in :meth:`predict`, the fold law's within its band
+        (:meth:`_fold_law_states`, at the curve's mean TP)."""
         d, _, shape, as_torch = self._parse(designs, need_tp=False)
         s = torch.linspace(0, 1, n)
         out = self._domain_flags(d, None, shape, "branch_curves")
         for b, name in enumerate(BRANCHES):
             mean, std, p = ensemble_stats(*self._eval(d, b, s.expand(len(d), n)))
+            if b == 0 and "tp_nm" in self.targets:  # the stable flying part's d* as predict gives it: the fold law's
+                st = torch.stack([mean, std], -1).reshape(-1, len(self.targets), 2)
+                st = self._fold_law_states(d, torch.arange(len(d)).repeat_interleave(n),
+                                           st[:, self.targets.index("tp_nm"), 0], s.repeat(len(d)), st)
+                mean, std = st[..., 0].reshape(mean.shape), st[..., 1].reshape(std.shape)
             res = {"s": s}
             for i, t in enumerate(self.targets):
                 res[t], res[f"{t}_std"] = mean[..., i].reshape(*shape, n), std[..., i].reshape(*shape, n)

@@ -743,6 +743,14 @@ def test_the_stable_flying_state_near_the_onset_takes_d_star_from_the_fold_law(e
     np.testing.assert_allclose(a["min_spacing_nm"][other], b["min_spacing_nm"][other], atol=1e-6)
     st = law.stable_state(d, tp)
     np.testing.assert_allclose(st["min_spacing_nm"], got, atol=1e-6)
+    # the curves a plot shows: the same law on the stable flying part, at the curve's own TP
+    fly_c, ref_c = (m.branch_curves({"lube_nm": np.ones(1), "steepness": np.ones(1)}, n=401)["flying"]
+                    for m in (law, plain))
+    j = 200 - 8  # s = 0.48, near the fold: within the band
+    gap_c = np.maximum(np.array([40.6, 40.4]) - fly_c["tp_nm"][0, j], 0.0)  # (clamped, as the law is)
+    assert fly_c["min_spacing_nm"][0, j] == pytest.approx(
+        (6.2 + fold_law_value(gap_c, (c, e or 0.0, *(more or ())))).mean(), abs=1e-4)
+    assert fly_c["min_spacing_nm"][0, 300] == pytest.approx(ref_c["min_spacing_nm"][0, 300], abs=1e-6)  # unstable side
 
 
 def test_a_landmark_table_fits_the_fold_law():
