@@ -44,3 +44,7 @@ data:
   designs: null           # only these design ids (an active learner's selection)
   val_seed: null          # other validation designs (the ensemble gives member K val_seed K)
   boundary_data: datasets/femto-six-boundaries  # onsets and ends of 256 designs for the landmark head (null: none)
+  # the fold law: two terms within 15 % of the onset (not four over the whole branch, as configs/default.yaml:
+  # d*(TP) has kinks at low TP here, where the minimum changes trailing-edge corners; docs/surrogate.md)
+  fold_law_terms: 2
+  fold_law_band: 0.15

@@ -596,8 +596,8 @@ class Surrogate:
         start's attitude pinned too).  With four terms over the whole stable flying branch
         (band 1, femto-small) the branch's d* is the law's throughout.  ``stats`` (n, T, 2):
         mean and spread of the states at queries ``tp`` (n,) of designs ``uniq[u]`` at ``s``;
-        unchanged where a member has no law (no c: NaN), or the model no landmark head or no
-        d*."""
+        unchanged where a member has no law (no c: NaN, or c <= 0, which no fold has), or the
+        model no landmark head or no d*."""
         names = getattr(self.model, "landmark_names", ())
         if "onset_fold_coef" not in names or "min_spacing_nm" not in self.targets or not len(u):
             return stats
@@ -613,7 +613,8 @@ class Surrogate:
         lo, hi = FOLD_LAW_BLEND
         r = torch.clamp((x - lo) / (hi - lo), 0.0, 1.0)
         w = 1 - r * r * (3 - 2 * r)  # smoothstep from 1 (x <= lo) to 0 (x >= hi)
-        w = torch.where((s <= PINS[0][0]["s"]) & (x < hi) & torch.isfinite(law).all(0), w, torch.zeros_like(w))
+        valid = torch.isfinite(law).all(0) & (coefs[0] > 0).all(0)  # (c > 0: a fold's, as the onset pin's)
+        w = torch.where((s <= PINS[0][0]["s"]) & (x < hi) & valid, w, torch.zeros_like(w))
         law = torch.nan_to_num(law)
         i = self.targets.index("min_spacing_nm")
         out = stats.clone()
