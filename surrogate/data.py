@@ -44,6 +44,7 @@ from surrogate.landmarks import (
     FLYING_KNOTS,
     FOLD_LAW_BAND,
     FOLD_LAW_DEFAULT_TERMS,
+    check_fold_law,
     design_features,
     landmark_table,
     landmark_transform,
@@ -300,9 +301,7 @@ class EquilibriumDataModule(L.LightningDataModule):
                  val_seed: int | None = None, boundary_data: str | None = None,
                  fold_law_terms: int = FOLD_LAW_DEFAULT_TERMS, fold_law_band: float = FOLD_LAW_BAND):
         super().__init__()
-        model_landmarks(fold_law_terms)  # (a clear error for a bad number, before any data is read)
-        if not 0.0 < fold_law_band <= 1.0:
-            raise ValueError(f"fold_law_band must be in (0, 1] (a fraction of the onset's TP), got {fold_law_band!r}")
+        check_fold_law(fold_law_terms, fold_law_band)  # (a clear error before any data is read)
         # the model's hparams record the inputs and targets (the CLI links them to these)
         self.save_hyperparameters(ignore=["inputs", "targets"])
         self.path = Path(path)

@@ -86,10 +86,17 @@ def first_loss_row(bounds: dict, design_id, kind: str) -> int | None:
     return int(r[0]) if len(r) else None
 
 
+def check_fold_law(terms: int, band: float) -> None:
+    """ValueError naming a bad fold-law setting: ``terms`` 1..4, ``band`` in (0, 1]."""
+    model_landmarks(terms)
+    if not (isinstance(band, (int, float)) and 0.0 < band <= 1.0):
+        raise ValueError(f"fold_law_band must be in (0, 1] (a fraction of the onset's TP), got {band!r}")
+
+
 def model_landmarks(fold_law_terms: int = FOLD_LAW_DEFAULT_TERMS) -> tuple[str, ...]:
     """The landmarks of a model whose fold law has ``fold_law_terms`` terms (1-4): the
     :data:`LANDMARKS` up to the start's attitude, and the law's coefficients past the second."""
-    if fold_law_terms not in range(1, len(FOLD_LAW_TERMS) + 1):
+    if not isinstance(fold_law_terms, int) or fold_law_terms not in range(1, len(FOLD_LAW_TERMS) + 1):
         raise ValueError(f"fold_law_terms must be 1..{len(FOLD_LAW_TERMS)}, got {fold_law_terms!r}")
     base = LANDMARKS[:LANDMARKS.index("start_roll_urad") + 1]
     return base + FOLD_LAW_TERMS[2:fold_law_terms]
@@ -131,9 +138,7 @@ def landmark_table(pts: dict, bounds: dict, parameters, fold_law_band: float = F
         out[f"{which}_tp_nm"], out[f"{which}_min_spacing_nm"] = tp, ds
     for a in START_ATTITUDE:
         out[f"start_{a}"] = att[a]
-    if not 0.0 < fold_law_band <= 1.0:
-        raise ValueError(f"fold_law_band must be in (0, 1] (a fraction of the onset's TP), got {fold_law_band!r}")
-    model_landmarks(fold_law_terms)  # (checks the number)
+    check_fold_law(fold_law_terms, fold_law_band)
     n = fold_law_terms
     coef = np.full((len(ids), len(FOLD_LAW_TERMS)), np.nan)
     for j, i in enumerate(ids):
