@@ -357,8 +357,8 @@ class EquilibriumDataModule(L.LightningDataModule):
         dx = (design_features(design, np.stack([lm[c] for c in design], 1)) if design
               else np.zeros((len(lm["design_id"]), 0)))
         names = model_landmarks(hp.fold_law_terms)
-        ly = landmark_transform(np.stack([lm[c] for c in names], 1), names,
-                                {"band": hp.fold_law_band, "terms": hp.fold_law_terms})
+        fold_law = {"band": float(hp.fold_law_band), "terms": int(hp.fold_law_terms)}
+        ly = landmark_transform(np.stack([lm[c] for c in names], 1), names, fold_law)
         if self.normalization is None:
             tr = masks["train"]
             ltr = np.isin(lm["design_id"], lsplits["train"])
@@ -368,7 +368,7 @@ class EquilibriumDataModule(L.LightningDataModule):
                 "y_mean": y[tr].mean(0).tolist(), "y_std": np.maximum(y[tr].std(0), 1e-12).tolist(),
                 # the landmark head: log design parameters in, transformed landmarks out
                 "design_inputs": design, "landmarks": list(names),
-                "fold_law": {"band": float(hp.fold_law_band), "terms": int(hp.fold_law_terms)},
+                "fold_law": fold_law,
                 "d_mean": _finite_stat(dx[ltr], np.mean, 0.0), "d_std": _finite_stat(dx[ltr], np.std, 1.0),
                 "l_mean": _finite_stat(ly[ltr], np.mean, 0.0), "l_std": _finite_stat(ly[ltr], np.std, 1.0),
                 # a landmark no training design has (no onset in range, no contact_up) is not predicted

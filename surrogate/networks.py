@@ -81,7 +81,6 @@ class MemberBase:
             raise ValueError(f"landmark_degree must be an integer in 0..4, got {landmark_degree!r}")
         self.inputs, self.targets = tuple(hp["inputs"]), tuple(hp["targets"])
         self.design_inputs = tuple(c for c in self.inputs if c not in BRANCH_COORDINATES)
-        self._hp = hp
         n_in, n_out = len(self.inputs), len(self.targets)
         self.net = mlp(n_in, n_out + 1, hp["hidden"], hp["layers"], activation)
         w = torch.ones(n_out) if target_weights is None else torch.tensor(target_weights, dtype=torch.float32)
@@ -98,7 +97,7 @@ class MemberBase:
     def _build_landmark_head(self, names) -> None:
         """The landmark head for the landmarks ``names`` (its MLP, at the baseline: zero last
         layer) and its buffers, at their identity values until a normalization sets them."""
-        hp = self._hp
+        hp = self.hparams
         unknown = [c for c in names if c not in LANDMARKS]
         if unknown:
             raise ValueError(f"unknown landmark(s) {unknown}; known: {list(LANDMARKS)}")
