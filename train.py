@@ -54,6 +54,7 @@ def main(argv=None) -> int:
         import torch
 
         from surrogate.training import train_ensemble
+        from surrogate.verification import SOLVER_TOL_NM
 
         torch.set_num_threads(min(2, torch.get_num_threads()))
         t0 = time.perf_counter()
@@ -68,7 +69,9 @@ def main(argv=None) -> int:
     print(f"\nheld-out designs {te['designs']}: d* MAE {te['mae_min_spacing_nm']:.4f} nm "
           f"(through the TP inversion {te['inverted_mae_min_spacing_nm']:.4f} nm), "
           f"stability accuracy {100 * te['stability_accuracy']:.2f} % (at the query TP "
-          f"{100 * te['inverted_stability_accuracy']:.2f} %, at evenly spaced TPs "
+          f"{100 * te['inverted_stability_accuracy']:.2f} %, "
+          f"{100 * te.get('inverted_stability_accuracy_beyond_boundary_tol', float('nan')):.2f} % beyond "
+          f"{SOLVER_TOL_NM} nm of a boundary, at evenly spaced TPs "
           f"{100 * te.get('uniform_tp_stability_accuracy', float('nan')):.2f} %), onset TP error "
           f"{bo['onset_tp_abs_error_mean_nm']:.3f} nm (max {bo['onset_tp_abs_error_max_nm']:.3f}), end TP error "
           f"{bo['end_tp_abs_error_mean_nm']:.3f} nm; {sp['sweep_predictions_per_s']:.3g} predictions/s (TP sweeps), "

@@ -1,4 +1,4 @@
-"""The landmark baseline's fits on held-out designs, and the kinks it finds (issue 17).
+"""The landmark baseline's fits on held-out designs, the kinks it finds and its kriging (issue 17).
 
     python benchmarks/landmark_kinks.py [--data datasets/femto-six] [--boundary-data datasets/femto-six-boundaries]
                                         [--degree 4] [--plain-degree 3] [--out docs/kinks]
@@ -7,9 +7,11 @@ For every landmark of the six-parameter set (the traced designs and the boundari
 designs together, split as the surrogate's training splits them: its test designs held out),
 the held-out error of the baseline fitted three ways to the training and validation designs
 (:func:`surrogate.landmarks.landmark_baseline`): plain least squares of ``--plain-degree``
-(``select=False``, the baseline before the selection: cubic), and what the selection keeps
-with ``--degree`` its cap (the degree, least squares or Huber, and a kink), with the designs
-of the S-curve regime (the contact end at d* > 0) counted apart.
+(``select=False``, the baseline before the selection: cubic), what the selection keeps among
+polynomials with ``--degree`` its cap (the degree, least squares or Huber, and a kink:
+``kriging_candidates=False``, the baseline of sessions 17-20), and what it keeps with the
+kriging candidates too (the baseline now), with the designs of the S-curve regime (the
+contact end at d* > 0) counted apart.
 Writes ``end_tp_vs_skew.png``: the end TP less its smooth part (the fit's polynomial) against
 the skew, every design -- the V the kink follows -- and ``kinks.json``.  Seconds, no solver.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +36,8 @@ def _r(x) -> float:
 
 def _value(b: dict, z: np.ndarray) -> np.ndarray:
     return baseline_value(z, np.array(b["l_poly"]), b["l_poly_degree"], np.array(b["l_kink_axis"]),
-                          np.array(b["l_kink_at"]), np.array(b["l_kink_w"]))
+                          np.array(b["l_kink_at"]), np.array(b["l_kink_w"]),
+                          tuple(np.array(b[k]) for k in ("l_gp_z", "l_gp_scale", "l_gp_weight")))
 
 
 def main(argv=None) -> None:
@@ -53,23 +57,27 @@ def main(argv=None) -> None:
     test_d, test_l = (t.numpy().astype(np.float64) for t in dm.landmarks["test"])
     l_mean, l_std = np.array(nz["l_mean"]), np.array(nz["l_std"])
 
+    names = list(nz["landmarks"])  # (the data's: its fold law's terms)
+    log = np.array([LANDMARK_LOG[LANDMARKS.index(c)] for c in names])
+
     def nm(v):  # normalized landmarks -> nm
         v = v * l_std + l_mean
-        return np.where(np.array(LANDMARK_LOG), np.exp(v), v)
+        return np.where(log, np.exp(v), v)
 
-    end_ds = LANDMARKS.index("end_min_spacing_nm")
+    end_ds = names.index("end_min_spacing_nm")
     s_curve = nm(test_l)[:, end_ds] > 0  # the S-curve designs' contact end (d* > 0)
     fits = {"plain": landmark_baseline(fit_d, fit_l, a.plain_degree, select=False),
+            "polynomial": landmark_baseline(fit_d, fit_l, a.degree, select=True, kriging_candidates=False),
             "selected": landmark_baseline(fit_d, fit_l, a.degree, select=True)}
     report = {"designs": {"fit": len(fit_d), "held_out": len(test_d), "held_out_s_curve": int(s_curve.sum())},
               "landmarks": {}}
     print(f"{len(fit_d)} designs fitted, {len(test_d)} held out ({int(s_curve.sum())} of them S-curve ends)")
-    print("| landmark | plain least squares, mean (max) | selected, mean (max) | selected: S-curve designs aside "
-          "| fit |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| landmark | plain least squares, mean (max) | selected polynomial, mean (max) | selected with kriging, "
+          "mean (max) | selected: S-curve designs aside | fit |")
+    print("| --- | --- | --- | --- | --- | --- |")
     places = kink_places(nz["design_inputs"], fits["selected"]["l_kink_axis"], fits["selected"]["l_kink_at"],
                          nz["d_mean"], nz["d_std"])
-    for j, name in enumerate(LANDMARKS):
+    for j, name in enumerate(names):
         ok = np.isfinite(test_l[:, j])
         if not ok.any() or np.ptp(nm(fit_l)[np.isfinite(fit_l[:, j]), j]) == 0:
             continue  # (the sweep's ends in TP: constants)
@@ -80,10 +88,11 @@ def main(argv=None) -> None:
         if j in places:
             p, at = places[j]
             row["kink"] = {"parameter": p, "at": _r(at)}
-            kink = f"{kink.split('+')[0]}+ kink along {p} at {at:.4g}"
+            kink = re.sub(r"input \d+ at [-+.\d]+", f"along {p} at {at:.4g}", kink)
         row["fit"] = fits["selected"]["l_fit"][j]
         report["landmarks"][name] = row
         print(f"| {name} | {row['plain']['mean_nm']:.4f} ({row['plain']['max_nm']:.3f}) | "
+              f"{row['polynomial']['mean_nm']:.4f} ({row['polynomial']['max_nm']:.3f}) | "
               f"{row['selected']['mean_nm']:.4f} ({row['selected']['max_nm']:.3f}) | "
               f"{row['selected_regular']['mean_nm']:.4f} | {kink} |")
     out = Path(a.out)
@@ -116,7 +125,7 @@ def _plot(dm, b: dict, nm, skew: np.ndarray, path: Path) -> None:
     lm, nz = dm.landmark_columns, dm.normalization
     names = nz["design_inputs"]
     z = (design_features(names, np.stack([lm[p] for p in names], 1)) - nz["d_mean"]) / nz["d_std"]
-    j = LANDMARKS.index("end_tp_nm")
+    j = list(nz["landmarks"]).index("end_tp_nm")
     smooth = dict(b, l_kink_w=np.zeros_like(np.array(b["l_kink_w"])))  # the polynomial part alone
     true = np.asarray(lm["end_tp_nm"], float)
     poly = nm(_value(smooth, z))[:, j]

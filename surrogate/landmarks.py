@@ -12,9 +12,9 @@ holds all that is said about them: their
 names, which are fitted in log and which get a learned residual (:data:`LANDMARKS`,
 :data:`LANDMARK_LOG`, :data:`LANDMARK_RESIDUAL`), where they sit along the branch
 coordinate (:data:`FLYING_KNOTS`, :data:`CONTACT_KNOTS`), the table of them read from a
-dataset (:func:`landmark_table`, with :func:`first_loss_row`), the polynomial baseline the
-head starts from (:func:`landmark_baseline`) and the pins that make each member's curves
-pass through its landmarks (:func:`pin_curves`).
+dataset (:func:`landmark_table`, with :func:`first_loss_row`), the baseline the head starts
+from (polynomials, kinks and kriging, chosen by cross-validation: :func:`landmark_baseline`)
+and the pins that make each member's curves pass through its landmarks (:func:`pin_curves`).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import itertools
 
 import numpy as np
 import torch
+
+from surrogate import kriging
 
 # the points learned per design, and which are fitted in log (TP > 0 at onset and end): the
 # boundaries (onset: the flying branch's fold; end: where the contact branch, followed down
@@ -63,6 +65,14 @@ FOLD_LAW_MAX_RESIDUAL = 0.05
 HUBER_THRESHOLD = 2.0
 KINK_MIN_DESIGNS_PER_TERM = 2
 SELECT_MARGIN = 0.05  # the cross-validated error a richer candidate must save
+# the kriging candidate (a linear trend and a Gaussian process, :mod:`surrogate.kriging`) is
+# tried with at least this many designs (below, the polynomial's few terms are the safer fit)
+GP_MIN_DESIGNS = 40
+# and it must save the margin and this much of the cross-validated error (normalized units: an
+# exact polynomial's error is its ridge's, whose few percent a process would save to no purpose)
+GP_MIN_GAIN = 1e-3
+# and a process on a robust trend fits only the residuals within this many robust standard deviations
+GP_OUTLIER_CUT = 3.0
 # the landmarks whose residual the landmark head's MLP learns; the sweep's ends are the
 # polynomial baseline alone (a quadratic in the log design misses the shipped designs'
 # start d* by 1e-4 nm and top d* by 3e-3 nm, leave-one-out), so the MLP and its loss are
@@ -350,7 +360,7 @@ def _select_smooth(z: np.ndarray, y: np.ndarray, n_var: int, max_degree: int,
 
 
 def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: float = 1e-4,
-                      select: bool = True, plain=()) -> dict:
+                      select: bool = True, plain=(), kriging_candidates: bool = True) -> dict:
     """The landmark head's baseline: per normalized landmark (columns of ``ln``, NaN = none)
     a fit over the normalized log design ``dn``, in closed form.
 
@@ -380,6 +390,16 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
       at TP = 0 switches trailing-edge corners (held out: end TP 0.69 -> 0.21 nm, start d*
       0.131 -> 0.014 nm; ``benchmarks/landmark_kinks.py``).
 
+    * With ``kriging_candidates``, where there are :data:`GP_MIN_DESIGNS` (up to :data:`surrogate.kriging.MAX_DESIGNS`),
+      **kriging** (:mod:`surrogate.kriging`, a trend and a Gaussian process of its residuals)
+      replaces the fit chosen so far if it saves the margin of the cross-validated error and
+      :data:`GP_MIN_GAIN`: of two candidates, a linear trend and a process of all its
+      residuals (a landmark smooth in many inputs wants more resolution than a polynomial's
+      few terms: femto-six's onset TP, held out, 0.023 -> 0.008 nm against the quartic), or
+      the fit chosen (kink and Huber weights included) and a process of its inliers'
+      residuals only, within :data:`GP_OUTLIER_CUT` robust standard deviations (the end TP
+      keeps its V and its S-curve designs stay set aside: median 0.056 -> 0.020 nm).
+
     The landmarks ``plain`` (column indices) get the plain fit, without the choice: the
     coefficients of a fold law of more than two terms, collinear in their powers of TP_A - TP,
     whose sum is the physical quantity, not each alone (least squares with the same terms and
@@ -387,15 +407,19 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
 
     Returns ``l_poly`` (n_terms(max_degree), n_landmarks), the kink's ``l_kink_axis`` (one-hot
     (n_design, n_landmarks), zero where none), ``l_kink_at`` (n_landmarks) and ``l_kink_w``
-    ((1 + n_design, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls"
+    ((1 + n_design, n_landmarks)), the kriging fits' ``l_gp_z`` (the designs, (n, n_design);
+    none if no landmark has a process), ``l_gp_scale`` ((n_design, n_landmarks), zero where
+    none) and ``l_gp_weight`` ((n, n_landmarks)) for :func:`baseline_value`, ``l_fit`` (per landmark "ls"
     (the plain fit), "ls degree <d>", "huber degree <d>" or "huber degree <d>+kink: input
-    <index> at <c>") and ``l_res`` (the residuals' RMS per
+    <index> at <c>", "kriging on <the trend's fit>[, inliers]: length scales ...") and ``l_res`` (the residuals' RMS per
     landmark, the scale of the head's correction, at least 1e-3)."""
     n_d = dn.shape[1]
     terms = poly_terms(n_d, max_degree)
     n_l = ln.shape[1]
     w = np.zeros((len(terms), n_l))
     axis, at, kink_w = np.zeros((n_d, n_l)), np.zeros(n_l), np.zeros((n_d + 1, n_l))
+    gp_z = np.where(np.isfinite(dn), dn, 0.0)  # the kriging fits' designs, weights, inverse length scales
+    gp_weight, gp_scale = np.zeros((len(dn), n_l)), np.zeros((n_d, n_l))
     res, fits = np.ones(n_l), ["none"] * n_l
     for j in range(n_l):
         ok = np.isfinite(ln[:, j]) & np.all(np.isfinite(dn), 1)
@@ -412,6 +436,7 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
             deg, robust, f, score = _select_smooth(z, y, n_var, max_degree, ridge)
             coef = _huber_fit(f, y, ridge)[0] if robust else _lsq(f, y, ridge)
             fits[j] = f"{'huber' if robust else 'ls'} degree {deg}"
+            kink = None
             if ok.sum() >= KINK_MIN_DESIGNS_PER_TERM * (len(poly_terms(n_var, deg)) + n_var + 1):
                 ax, c = _find_kink(f, z, y, ridge)
                 kinked = _cv_mae(_kink_features(f, z, ax, c), y, True, ridge)
@@ -423,18 +448,74 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
                     full = _huber_fit(_kink_features(f, z, ax, c), y, ridge)[0]
                     coef, kink_w[:, j], axis[ax, j], at[j] = full[:f.shape[1]], full[f.shape[1]:], 1.0, c
                     fits[j] = f"huber degree {deg}+kink: input {ax} at {c:+.3f}"
+                    score, robust, kink = kinked, True, (ax, c)
+            if kriging_candidates and GP_MIN_DESIGNS <= ok.sum() <= kriging.MAX_DESIGNS:
+                def chosen(q, deg=deg, kink=kink):
+                    fq = poly_features(q, deg)
+                    return fq if kink is None else _kink_features(fq, q, *kink)
+
+                gp = min((_kriging_candidate(z, y, ridge, lambda q: poly_features(q, 1), False, False),
+                          _kriging_candidate(z, y, ridge, chosen, robust, True)), key=lambda g: g["score"])
+                if gp["score"] < min((1 - SELECT_MARGIN) * score, score - GP_MIN_GAIN):
+                    lengths = "length scales " + " ".join(f"{1 / s:.2g}" if s > 0 else "-" for s in gp["scale"])
+                    if not gp["robust"]:  # the linear trend
+                        coef, axis[:, j], at[j], kink_w[:, j] = gp["trend"], 0.0, 0.0, 0.0
+                        fits[j] = f"kriging on ls degree 1: {lengths}"
+                    else:  # the fit chosen (the same coefficients) and a process of its inliers' residuals
+                        kind, _, place = fits[j].partition(": ")
+                        fits[j] = f"kriging on {kind}, inliers: {lengths}" + (f"; {place}" if place else "")
+                    gp_scale[:, j], gp_weight[np.flatnonzero(ok)[gp["rows"]], j] = gp["scale"], gp["weight"]
         w[:len(coef), j] = coef  # (poly_terms lists lower degrees first)
-        r = y - baseline_value(z, w[:, [j]], max_degree, axis[:, [j]], at[[j]], kink_w[:, [j]])[:, 0]
+        r = y - baseline_value(z, w[:, [j]], max_degree, axis[:, [j]], at[[j]], kink_w[:, [j]],
+                               (gp_z[ok], gp_scale[:, [j]], gp_weight[ok][:, [j]]))[:, 0]
         res[j] = max(float(np.sqrt(np.mean(r**2))), 1e-3)
+    if not gp_scale.any():  # (no process: no table of designs to keep)
+        gp_z, gp_weight = gp_z[:0], gp_weight[:0]
     return {"l_poly_degree": int(max_degree), "l_poly": w.tolist(), "l_res": res.tolist(),
-            "l_kink_axis": axis.tolist(), "l_kink_at": at.tolist(), "l_kink_w": kink_w.tolist(), "l_fit": fits}
+            "l_kink_axis": axis.tolist(), "l_kink_at": at.tolist(), "l_kink_w": kink_w.tolist(), "l_fit": fits,
+            "l_gp_z": gp_z.tolist(), "l_gp_scale": gp_scale.tolist(), "l_gp_weight": gp_weight.tolist()}
 
 
-def baseline_value(z, l_poly, degree: int, kink_axis, kink_at, kink_w):
+def _kriging_candidate(z: np.ndarray, y: np.ndarray, ridge: float, features, robust: bool,
+                       inliers: bool) -> dict:
+    """A kriging fit of :func:`landmark_baseline`: a trend (least squares, or Huber with
+    ``robust``, on ``features(z)``) and a Gaussian process of its residuals
+    (:mod:`surrogate.kriging`) -- of all of them, or with ``inliers`` only of those within
+    :data:`GP_OUTLIER_CUT` robust standard deviations (the designs of another regime the
+    Huber trend set aside stay aside: femto-six's S-curve ends) -- with its 5-fold
+    cross-validated mean absolute error (the hyperparameters fitted once, to all designs).
+    Returns {"trend": its coefficients, "scale", "weight" (of the designs ``rows``), "rows",
+    "robust", "score"}."""
+    def trend(zt, yt):
+        ft = features(zt)
+        c = _huber_fit(ft, yt, ridge)[0] if robust else _lsq(ft, yt, ridge)
+        return lambda q: features(q) @ c
+
+    def rows(r):
+        return (np.abs(r) <= GP_OUTLIER_CUT * 1.4826 * np.median(np.abs(r))) if inliers else np.ones(len(r), bool)
+
+    value = trend(z, y)
+    r = y - value(z)
+    keep = rows(r)
+    if keep.sum() < GP_MIN_DESIGNS or not np.ptp(r[keep]) > 0:  # (an exact trend: nothing to add)
+        return {"score": np.inf}
+    hyp = kriging.fit_gp(z[keep], r[keep])
+    f = features(z)
+    return {"trend": _huber_fit(f, y, ridge)[0] if robust else _lsq(f, y, ridge), "scale": hyp["scale"],
+            "weight": kriging.gp_weights(z[keep], r[keep], hyp), "rows": np.flatnonzero(keep),
+            "robust": robust or inliers, "score": kriging.gp_cv_mae(z, y, trend, hyp, rows)}
+
+
+def baseline_value(z, l_poly, degree: int, kink_axis, kink_at, kink_w, gp=None):
     """The baseline of :func:`landmark_baseline` at normalized log designs z (..., n_design)
     (numpy or torch; the coefficients as arrays of the same kind, or stacked per member:
-    (K, ...) with z (K, N, n_design)): poly(z) l_poly + ((1, z) kink_w) |z kink_axis - kink_at|."""
-    return poly_features(z, degree) @ l_poly + (poly_features(z, 1) @ kink_w) * abs(z @ kink_axis - kink_at)
+    (K, ...) with z (K, N, n_design)): poly(z) l_poly + ((1, z) kink_w) |z kink_axis - kink_at|
+    + the kriging fits' processes, ``gp`` = (l_gp_z, l_gp_scale, l_gp_weight)
+    (:func:`surrogate.kriging.gp_value`; None: none)."""
+    out = poly_features(z, degree) @ l_poly + (poly_features(z, 1) @ kink_w) * abs(z @ kink_axis - kink_at)
+    if gp is not None and np.prod(gp[0].shape):  # (none: an empty table)
+        out = out + kriging.gp_value(z, *gp)
+    return out
 
 
 # How each branch is pinned to the landmark head: per branch a list of pins, the boundary

@@ -61,6 +61,7 @@ class SurrogateMLP(MemberBase, L.LightningModule):
         self.save_hyperparameters()
         self._build(self.hparams)
         self._landmark_data: dict = {}  # the DataModule's landmark table per split (setup)
+        self._landmark_base: dict = {}
 
     def setup(self, stage: str) -> None:
         """Take the DataModule's normalization (always when fitting; otherwise only if the
@@ -74,6 +75,7 @@ class SurrogateMLP(MemberBase, L.LightningModule):
             if getattr(dm, "train_landmarks", None) is not None:
                 self.fit_landmark_baseline(*dm.train_landmarks)
         self._landmark_data = dict(getattr(dm, "landmarks", None) or {})
+        self._landmark_base = {}  # the head's baseline at those, per split (_landmark_loss)
 
     # -- training -----------------------------------------------------------------------
     def _landmark_loss(self, stage: str):
@@ -84,7 +86,11 @@ class SurrogateMLP(MemberBase, L.LightningModule):
         ok = torch.isfinite(target) & self.landmark_residual  # (the others' MLP outputs stay 0)
         if not ok.any():
             return None
-        err = torch.where(ok, self.landmark_head(d) - torch.nan_to_num(target), torch.zeros_like(target))
+        if stage not in self._landmark_base:  # (the closed-form part is fixed while training: once per split)
+            with torch.no_grad():
+                self._landmark_base[stage] = self.landmark_baseline(d)
+        head = self.landmark_head(d, self._landmark_base[stage])
+        err = torch.where(ok, head - torch.nan_to_num(target), torch.zeros_like(target))
         return (err**2).sum() / ok.sum(), err, ok
 
     def _common_step(self, batch, stage: str) -> torch.Tensor:

@@ -39,6 +39,10 @@ from surrogate.landmarks import (
 # shapes for n_design inputs and n_landmarks: one-hot input axis, place, coefficients
 _KINK_SHAPES = {"l_kink_axis": lambda n_d, n_l: (n_d, n_l), "l_kink_at": lambda n_d, n_l: (n_l,),
                 "l_kink_w": lambda n_d, n_l: (n_d + 1, n_l)}
+# and its kriging fits (surrogate.kriging), for n training designs: their normalized log
+# design, the processes' inverse length scales and weights (zero where a landmark has none)
+_GP_SHAPES = {"l_gp_z": lambda n, n_d, n_l: (n, n_d), "l_gp_scale": lambda n, n_d, n_l: (n_d, n_l),
+              "l_gp_weight": lambda n, n_d, n_l: (n, n_l)}
 
 ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "relu": nn.ReLU}
 
@@ -120,6 +124,8 @@ class MemberBase:
         self.register_buffer("l_poly", torch.zeros(1, n_l))
         for name, shape in _KINK_SHAPES.items():  # its kinks (none: zeros)
             self.register_buffer(name, torch.zeros(*shape(n_d, n_l)))
+        for name, shape in _GP_SHAPES.items():  # its kriging fits (none: no designs)
+            self.register_buffer(name, torch.zeros(*shape(0, n_d, n_l), dtype=torch.float64))
 
     @property
     def fold_law(self) -> dict:
@@ -155,12 +161,17 @@ class MemberBase:
         for k in _KINK_SHAPES:  # (normalizations from before the kinks have none)
             if k in norm:
                 getattr(self, k).copy_(torch.tensor(norm[k], dtype=torch.float32))
+        if "l_gp_z" in norm:  # (nor from before the kriging fits; float64: surrogate.kriging.gp_value)
+            n = len(norm["l_gp_z"])
+            for k, shape in _GP_SHAPES.items():
+                setattr(self, k, torch.tensor(norm[k], dtype=torch.float64).reshape(
+                    shape(n, len(self.design_inputs), len(self.landmark_names))))
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # a checkpoint from before the polynomial baseline: none (a zero baseline, unit scale);
         # from before the sweep-end landmarks: every landmark has a learned residual; from
         # before the baseline's kinks: none
-        for k in ("l_poly", "l_res", "landmark_residual", "l_present", *_KINK_SHAPES):
+        for k in ("l_poly", "l_res", "landmark_residual", "l_present", *_KINK_SHAPES, *_GP_SHAPES):
             checkpoint["state_dict"].setdefault(k, getattr(self, k))
 
     def fit_landmark_baseline(self, dn, ln) -> None:
@@ -168,7 +179,8 @@ class MemberBase:
         :func:`surrogate.landmarks.landmark_baseline`) to the training designs' normalized
         log design ``dn`` (D, n_design) and normalized landmarks ``ln`` (D, n_landmarks), in
         closed form; it is kept in ``hparams.normalization`` (the checkpoint's and the saved
-        surrogate's) with the statistics.  The fold law's coefficient is kept only where the
+        surrogate's) with the statistics.  A landmark the baseline fits by kriging gets no
+        learned residual (its process is the model of the residual).  The fold law's coefficient is kept only where the
         baseline fits it to within :data:`~surrogate.landmarks.FOLD_LAW_MAX_RESIDUAL` of its
         mean (rms, on these designs): otherwise the head gives NaN for it and for the law's
         other coefficients (:data:`~surrogate.landmarks.FOLD_LAW_TERMS`), and the law is not
@@ -179,6 +191,9 @@ class MemberBase:
                                  self.hparams.get("landmark_degree", 2),
                                  plain=[j for j, n in enumerate(self.landmark_names) if n in joint])
         norm = {**self.hparams["normalization"], **base}
+        for j, fit in enumerate(base["l_fit"]):  # a process is the residual's model: no MLP on top of it
+            if fit.startswith("kriging"):
+                self.landmark_residual[j] = False
         if "onset_fold_coef" in self.landmark_names:
             j = self.landmark_names.index("onset_fold_coef")
             rel = base["l_res"][j] * norm["l_std"][j] / max(abs(norm["l_mean"][j]), 1e-12)
@@ -216,9 +231,10 @@ class MemberBase:
         :data:`~surrogate.landmarks.LANDMARKS` (N, n_landmarks) in nm."""
         return _landmarks_physical(self, design_features(self.design_inputs, d))
 
-    def landmark_head(self, zn: torch.Tensor) -> torch.Tensor:
-        """Normalized log design (N, n_design) -> normalized landmarks (N, n_landmarks)."""
-        return _landmark_head(self, zn)
+    def landmark_head(self, zn: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
+        """Normalized log design (N, n_design) -> normalized landmarks (N, n_landmarks)
+        (``base``: :meth:`landmark_baseline` at ``zn``, if known)."""
+        return _landmark_head(self, zn, base)
 
     def landmark_baseline(self, zn: torch.Tensor) -> torch.Tensor:
         """The head's closed-form part alone (no learned residual), same shapes."""
@@ -310,6 +326,11 @@ class StackedEnsemble(nn.Module):
         polys = [torch.cat([m.l_poly.detach(), torch.zeros(n_terms - len(m.l_poly), m.l_poly.shape[1])])
                  for m in members]  # lower degrees first: pad a lower-degree member with zeros
         self.register_buffer("l_poly", torch.stack(polys))  # (K, n_terms, n_landmarks)
+        n_gp = max(m.l_gp_z.shape[0] for m in members)  # pad a member with fewer designs with zero weights
+        self.register_buffer("l_gp_scale", torch.stack([m.l_gp_scale for m in members]))
+        for k in ("l_gp_z", "l_gp_weight"):
+            self.register_buffer(k, torch.stack([torch.cat([getattr(m, k), getattr(m, k).new_zeros(
+                n_gp - m.l_gp_z.shape[0], getattr(m, k).shape[1])]) for m in members]))  # (K, n, .)
 
     @property
     def k(self) -> int:
@@ -325,18 +346,19 @@ class StackedEnsemble(nn.Module):
         return _landmarks_physical(self, design_features(self.design_inputs, d).unsqueeze(0).expand(self.k, -1, -1))
 
 
-def _landmark_head(m, zn: torch.Tensor) -> torch.Tensor:
+def _landmark_head(m, zn: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
     """The landmark head of a member or a stacked ensemble ``m`` (same attribute names):
     normalized log design (..., n_design) -> normalized landmarks (..., n_landmarks), the
-    baseline (polynomial and kinks, :func:`~surrogate.landmarks.baseline_value`) plus the
+    baseline (polynomial, kinks and kriging, :func:`~surrogate.landmarks.baseline_value`) plus the
     MLP's residual in units of the baseline's residual RMS, where the member keeps one
     (``landmark_residual``: :func:`surrogate.training.choose_landmark_residuals`)."""
-    return _landmark_baseline(m, zn) + m.landmark_net(zn) * m.l_res * m.landmark_residual
+    return (_landmark_baseline(m, zn) if base is None else base) + m.landmark_net(zn) * m.l_res * m.landmark_residual
 
 
 def _landmark_baseline(m, zn: torch.Tensor) -> torch.Tensor:
-    """The polynomial-and-kinks part of :func:`_landmark_head`."""
-    return baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w)
+    """The closed-form part of :func:`_landmark_head`: polynomial, kinks and kriging."""
+    return baseline_value(zn, m.l_poly, m.l_poly_degree, m.l_kink_axis, m.l_kink_at, m.l_kink_w,
+                          (m.l_gp_z, m.l_gp_scale, m.l_gp_weight))
 
 
 def _landmarks_physical(m, log_d: torch.Tensor) -> torch.Tensor:

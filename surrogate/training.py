@@ -537,7 +537,20 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     res["inverted_found_fraction"] = float(found.mean())
     res["inverted_mae_min_spacing_nm"] = float(
         np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m][q])[found].mean())
-    res["inverted_stability_accuracy"] = float(((pick("p_stable") >= 0.5) == stable[q])[found].mean())
+    right = (pick("p_stable") >= 0.5) == stable[q]
+    res["inverted_stability_accuracy"] = float(right[found].mean())
+    # the same over the states farther from both of their design's boundaries than the traces
+    # locate a boundary (SOLVER_TOL_NM: they bisect each change of stability to within it; the states they
+    # leave on both sides of one are nearer, a toss-up for a boundary predicted that far off)
+    lm = dm.landmark_columns
+    row = {int(d): i for i, d in enumerate(lm["design_id"])}
+    idx = np.array([row.get(int(d), -1) for d in cols["design_id"][m][q]])
+    near = np.zeros(len(idx), bool)
+    for c in ("onset_tp_nm", "end_tp_nm"):
+        b = np.where(idx >= 0, np.asarray(lm[c], float)[idx], np.nan)
+        near |= np.abs(cols["tp_nm"][m][q] - b) <= SOLVER_TOL_NM
+    res["inverted_stability_accuracy_beyond_boundary_tol"] = float(right[found & ~near].mean())
+    res["inverted_points_within_boundary_tol"] = int((found & near).sum())
     res.update(_stable_state_errors(sur, dm, m))
     res.update(_uniform_tp_stability(sur, cols, m))
     out = {split: res, "boundaries": boundary_errors(sur, dm, split), "speed": speed(sur)}
