@@ -110,12 +110,11 @@ def gp_weights(z: np.ndarray, r: np.ndarray, hyp: dict) -> np.ndarray:
     return amp * np.linalg.solve(k, np.asarray(r, np.float64))
 
 
-def _unit_kernel(a, b, scale):
-    """exp(-1/2 |(a_i - b_j) scale|^2) (..., n_a, n_b) for a (..., n_a, p), b (..., n_b, p),
-    scale (..., 1, p) or (p,) (numpy or torch)."""
+def _unit_kernel(a: np.ndarray, b: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """exp(-1/2 |(a_i - b_j) scale|^2) (n_a, n_b) for a (n_a, p), b (n_b, p), scale (p,)."""
     xa, xb = a * scale, b * scale
-    d2 = (xa * xa).sum(-1)[..., :, None] + (xb * xb).sum(-1)[..., None, :] - 2.0 * (xa @ xb.swapaxes(-1, -2))
-    return (-0.5 * d2.clip(min=0.0)).exp() if isinstance(d2, torch.Tensor) else np.exp(-0.5 * d2.clip(min=0.0))
+    d2 = (xa * xa).sum(-1)[:, None] + (xb * xb).sum(-1)[None, :] - 2.0 * (xa @ xb.T)
+    return np.exp(-0.5 * np.maximum(d2, 0.0))
 
 
 def gp_value(z, gp_z, gp_scale, gp_weight):
@@ -169,6 +168,6 @@ def gp_cv_mae(z: np.ndarray, y: np.ndarray, trend, hyp: dict, rows=None, folds: 
         keep = np.ones(len(r), bool) if rows is None else rows(r)
         zk = z[~te][keep]
         w = gp_weights(zk, r[keep], hyp)
-        pred = value(z[te]) + _unit_kernel(z[te], zk, np.asarray(hyp["scale"])) @ w
+        pred = value(z[te]) + gp_value(z[te], zk, np.asarray(hyp["scale"])[:, None], w[:, None])[:, 0]
         err[te] = np.abs(pred - y[te])
     return float(err.mean())

@@ -549,7 +549,8 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     for c in ("onset_tp_nm", "end_tp_nm"):
         b = np.where(idx >= 0, np.asarray(lm[c], float)[idx], np.nan)
         near |= np.abs(cols["tp_nm"][m][q] - b) <= SOLVER_TOL_NM
-    res["inverted_stability_accuracy_beyond_boundary_tol"] = float(right[found & ~near].mean())
+    far = found & ~near
+    res["inverted_stability_accuracy_beyond_boundary_tol"] = float(right[far].mean()) if far.any() else math.nan
     res["inverted_points_within_boundary_tol"] = int((found & near).sum())
     res.update(_stable_state_errors(sur, dm, m))
     res.update(_uniform_tp_stability(sur, cols, m))
