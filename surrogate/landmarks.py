@@ -458,7 +458,7 @@ def landmark_baseline(dn: np.ndarray, ln: np.ndarray, max_degree: int, ridge: fl
                           _kriging_candidate(z, y, ridge, chosen, robust, True)), key=lambda g: g["score"])
                 if gp["score"] < min((1 - SELECT_MARGIN) * score, score - GP_MIN_GAIN):
                     lengths = "length scales " + " ".join(f"{1 / s:.2g}" if s > 0 else "-" for s in gp["scale"])
-                    if not gp["robust"]:  # the linear trend
+                    if not gp["inliers"]:  # the linear trend
                         coef, axis[:, j], at[j], kink_w[:, j] = gp["trend"], 0.0, 0.0, 0.0
                         fits[j] = f"kriging on ls degree 1: {lengths}"
                     else:  # the fit chosen (the same coefficients) and a process of its inliers' residuals
@@ -485,25 +485,26 @@ def _kriging_candidate(z: np.ndarray, y: np.ndarray, ridge: float, features, rob
     Huber trend set aside stay aside: femto-six's S-curve ends) -- with its 5-fold
     cross-validated mean absolute error (the hyperparameters fitted once, to all designs).
     Returns {"trend": its coefficients, "scale", "weight" (of the designs ``rows``), "rows",
-    "robust", "score"}."""
-    def trend(zt, yt):
+    "inliers", "score"}."""
+    def fit(zt, yt):
         ft = features(zt)
-        c = _huber_fit(ft, yt, ridge)[0] if robust else _lsq(ft, yt, ridge)
+        return _huber_fit(ft, yt, ridge)[0] if robust else _lsq(ft, yt, ridge)
+
+    def trend(zt, yt):  # (the value function of the trend fitted to zt, yt: for the cross-validation)
+        c = fit(zt, yt)
         return lambda q: features(q) @ c
 
     def rows(r):
         return (np.abs(r) <= GP_OUTLIER_CUT * 1.4826 * np.median(np.abs(r))) if inliers else np.ones(len(r), bool)
 
-    value = trend(z, y)
-    r = y - value(z)
+    coef = fit(z, y)
+    r = y - features(z) @ coef
     keep = rows(r)
     if keep.sum() < GP_MIN_DESIGNS or not np.ptp(r[keep]) > 0:  # (an exact trend: nothing to add)
         return {"score": np.inf}
     hyp = kriging.fit_gp(z[keep], r[keep])
-    f = features(z)
-    return {"trend": _huber_fit(f, y, ridge)[0] if robust else _lsq(f, y, ridge), "scale": hyp["scale"],
-            "weight": kriging.gp_weights(z[keep], r[keep], hyp), "rows": np.flatnonzero(keep),
-            "robust": robust or inliers, "score": kriging.gp_cv_mae(z, y, trend, hyp, rows)}
+    return {"trend": coef, "scale": hyp["scale"], "weight": kriging.gp_weights(z[keep], r[keep], hyp),
+            "rows": np.flatnonzero(keep), "inliers": inliers, "score": kriging.gp_cv_mae(z, y, trend, hyp, rows)}
 
 
 def baseline_value(z, l_poly, degree: int, kink_axis, kink_at, kink_w, gp=None):
