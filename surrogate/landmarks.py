@@ -558,6 +558,30 @@ _ONSET_PIN_WIDTH = 0.15
 # off, so just below the onset its state lies too far from the fold; chosen on femto-small's
 # validation designs: 0.04 / 0.05 / 0.08 gave stable-state errors 0.0226 / 0.0219 / 0.0238 nm)
 _FOLD_LAW_HALF_WIDTH = 0.05
+# How the fold law shapes TP(s) at the fold (a model's ``fold_shape``, chosen per model on
+# its members' validation designs at training: surrogate.training.choose_fold_shape):
+# "additive" corrects the curvature at the fold only, "blend" replaces the curve near it by
+# the law's parabola (see pin_curves).  A model saved without the choice gets the first.
+FOLD_SHAPE_MODES = ("additive", "blend")
+DEFAULT_FOLD_SHAPE = {"mode": "additive", "half_width": _FOLD_LAW_HALF_WIDTH}
+FOLD_SHAPE_CANDIDATES = (DEFAULT_FOLD_SHAPE, {"mode": "blend", "half_width": 0.02},
+                         {"mode": "blend", "half_width": 0.03}, {"mode": "blend", "half_width": 0.05})
+
+
+def check_fold_shape(shape) -> dict:
+    """``shape`` as {"mode", "half_width"} (None: :data:`DEFAULT_FOLD_SHAPE`), or a
+    ValueError naming the bad value (a model file's ``fold_shape`` is read through this)."""
+    if shape is None:
+        return dict(DEFAULT_FOLD_SHAPE)
+    if not isinstance(shape, dict) or set(shape) != {"mode", "half_width"}:
+        raise ValueError(f"fold_shape must be {{'mode': ..., 'half_width': ...}}, got {shape!r}")
+    if shape["mode"] not in FOLD_SHAPE_MODES:
+        raise ValueError(f"fold_shape mode must be one of {FOLD_SHAPE_MODES}, got {shape['mode']!r}")
+    hw = shape["half_width"]
+    if isinstance(hw, bool) or not isinstance(hw, (int, float)) or not 0 < hw <= _ONSET_PIN_WIDTH:
+        raise ValueError(f"fold_shape half_width must be a number in (0, {_ONSET_PIN_WIDTH}] "
+                         f"(the onset pin's reach), got {hw!r}")
+    return {"mode": shape["mode"], "half_width": float(hw)}
 PINS = {0: [_pin_spec(FLYING_KNOTS[1], (FLYING_KNOTS[1] - _ONSET_PIN_WIDTH, FLYING_KNOTS[1],
                                         FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True, fold_law=True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False, attitude=START_ATTITUDE)],
@@ -584,7 +608,7 @@ def _bump(s: torch.Tensor, knots, at: float) -> tuple[torch.Tensor, torch.Tensor
     return w, v
 
 
-def pin_curves(pins: list, s, y, logit, lmk, targets):
+def pin_curves(pins: list, s, y, logit, lmk, targets, fold_shape: dict | None = None):
     """Pin the members' curves (y (K, U, M + P, T), logit (K, U, M + P); the last P columns
     are the network at the pins' probes, in order) to their landmarks lmk (K, U, L): at each
     landmark's position TP and d* take the head's values; at a boundary the stability logit
@@ -600,9 +624,15 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
     lacks (a model without the attitude among its targets, or from before the start's attitude).
     The onset pin also imposes the fold law (its ``fold_law`` landmark c, where the head has
     it and c > 0): with b = d*'(1/2) and a = -TP''(1/2) / 2 of the corrected curve (central
-    differences at the probes), TP gets -(b^2 / c^2 - a) (s - 1/2)^2 (1 - y^2)^2, y = (s -
-    1/2) / ``_FOLD_LAW_HALF_WIDTH``: the value and slope at the fold stay, the curvature
-    becomes b^2 / c^2, so d* - d*_A = c sqrt(TP_A - TP) near it.
+    differences at the probes) and y = (s - 1/2) / h, h the ``fold_shape``'s half-width
+    (:func:`check_fold_shape`; None: :data:`DEFAULT_FOLD_SHAPE`), its mode "additive" adds
+    -(b^2 / c^2 - a) (s - 1/2)^2 (1 - y^2)^2 to TP: the value and slope at the fold stay,
+    the curvature becomes b^2 / c^2, so d* - d*_A = c sqrt(TP_A - TP) near it; "blend"
+    moves TP toward the law's parabola TP_A - (b / c)^2 (s - 1/2)^2 with weight (1 - y^2)^2
+    (the same value, slope and curvature at the fold, and the parabola's shape across the
+    window: where the network's curve dips either side of its fold, the additive correction
+    leaves two maxima beside the pinned one -- femto-six's designs 65 and 83, 0.13-0.15 nm
+    above the onset at s = 1/2 +- 0.003 -- and the blend does not).
     (Only TP and d* together are moved: pinning TP alone at a branch end was tried and made
     d* at a given TP worse -- it slides the curve along itself.)"""
     m = s.shape[1]
@@ -630,14 +660,15 @@ def pin_curves(pins: list, s, y, logit, lmk, targets):
                 slope = (probe[:, :, 2, i] - probe[:, :, 1, i]) / (2 * _H)
                 out[..., i] -= torch.where(has, slope[..., None] * v, 0.0)
         if pin["fold_law"] is not None and pin["fold_law"] < lmk.shape[-1]:  # (the onset pin: stationary)
-            _fold_law(out, s, probe, pin, shift, slope, lmk[..., pin["fold_law"]], has[..., 0], targets)
+            _fold_law(out, s, probe, pin, shift, slope, lmk[..., pin["fold_law"]], has[..., 0], targets,
+                      check_fold_shape(fold_shape))
     return out, logit_out
 
 
-def _fold_law(out, s, probe, pin, shift, slope, c, has, targets) -> None:
+def _fold_law(out, s, probe, pin, shift, slope, c, has, targets, shape: dict) -> None:
     """The fold law of :func:`pin_curves`, in place on ``out``: probe (K, U, 3, T) is the
     network at the fold and H either side, ``shift`` and ``slope`` the pin's corrections
-    there, c (K, U) the head's coefficient."""
+    there, c (K, U) the head's coefficient, ``shape`` the checked fold shape."""
     ti, di = targets.index("tp_nm"), targets.index("min_spacing_nm")
     wp, vp = _bump(torch.tensor(pin["probe"], dtype=s.dtype), pin["knots"], pin["s"])  # (3,)
     tp = probe[..., ti] + shift["tp_nm"][..., None] * wp - slope[..., None] * vp  # the corrected curve (K, U, 3)
@@ -645,7 +676,11 @@ def _fold_law(out, s, probe, pin, shift, slope, c, has, targets) -> None:
     a = -(tp[..., 2] - 2 * tp[..., 0] + tp[..., 1]) / (2 * _H**2)
     b = (ds[..., 2] - ds[..., 1]) / (2 * _H)
     ok = has & torch.isfinite(c) & (c > 0)
-    gap = torch.where(ok, (b / torch.where(ok, c, 1.0)) ** 2 - a, 0.0)
-    y = (s - pin["s"]) / _FOLD_LAW_HALF_WIDTH
-    u = torch.where(y.abs() < 1, (s - pin["s"]) ** 2 * (1 - y**2) ** 2, torch.zeros_like(y))  # (U, M)
-    out[..., ti] -= gap[..., None] * u
+    curv = torch.where(ok, (b / torch.where(ok, c, 1.0)) ** 2, 0.0)  # the law's -TP''(1/2) / 2
+    y = (s - pin["s"]) / shape["half_width"]
+    w = torch.where(y.abs() < 1, (1 - y**2) ** 2, torch.zeros_like(y))  # (U, M)
+    if shape["mode"] == "additive":
+        out[..., ti] -= torch.where(ok, curv - a, 0.0)[..., None] * (s - pin["s"]) ** 2 * w
+    else:  # blend toward TP_A - curv (s - 1/2)^2
+        law = tp[..., :1] - curv[..., None] * (s - pin["s"]) ** 2  # (K, U, M)
+        out[..., ti] = torch.where(ok[..., None], (1 - w) * out[..., ti] + w * law, out[..., ti])

@@ -5,11 +5,13 @@ The branch network (:mod:`surrogate.model`) knows each branch as a curve in a po
 ``s`` in [0, 1] along it (``flying``: TP = 0 through the fold and back; ``contact``: the
 whole solid-contact branch, from its low-TP end up to the top of the traced range).  At a
 query TP, :meth:`Surrogate.predict` evaluates each branch on a grid in ``s`` (96 and 48
-points by default), finds every ``s`` where the ensemble-mean TP(s) crosses the query and
-interpolates the ensemble's statistics there (or, with ``refine``, takes regula-falsi
-steps on the model itself) -- so a design gets 0, 1, 2 or 3 states at a TP (typically two
+points by default, 160 and 48 with d* from the slider's surface: :data:`N_GRID`), finds
+every ``s`` where the ensemble-mean TP(s)
+crosses the query and interpolates the ensemble's statistics there (or, with ``refine``, takes regula-falsi
+steps on the model itself) -- so a design gets 0 to 4 states at a TP (typically two
 flying states, stable and unstable, below the fold, plus the contact state above the
-contact branch's end), never an average of branches.  States exist only where a branch
+contact branch's end, and its unstable twin just above an end that is a fold), never an
+average of branches.  States exist only where a branch
 was traced (TP in the dataset's range).
 
 Landmarks.  Each member's curves are pinned to its landmark head (the onset at s = 0.5 on
@@ -56,6 +58,7 @@ from surrogate.landmarks import (
     PINS,
     START_ATTITUDE,
     START_PIN_STRETCH,
+    check_fold_shape,
     fold_law_spec,
     fold_law_value,
     pin_curves,
@@ -88,6 +91,24 @@ GEOMETRY_BLEND = (0.52, 0.62)
 # 0.0216; femto-small 0.0535, 0.0526, 0.0506, -, 0.0483, 0.0483 (the law still holds farther
 # below its onsets, the six-parameter set's not)
 FOLD_LAW_BLEND = (1.0, 1.25)
+# States returned per query TP by default: two flying (stable, unstable) below the onset and
+# two contact ones just above the end where the contact branch ends at a fold (a skewed disk:
+# femto-six; a slider whose end is a symmetry-breaking branch point has one there).  With
+# three, :meth:`Surrogate.predict` dropped the unstable contact state there, and the held-out
+# solver states just past the end were matched to the stable one (femto-six's test designs:
+# 12 of 5,062 states of the wrong stability, 98.81 -> 99.05 % right with four).
+MAX_STATES = 4
+# Grid nodes per branch (flying, contact) on which the roots are bracketed and, by default,
+# the states interpolated: N_GRID, and N_GRID_GEOMETRY where d* is the minimum over the
+# slider's surface (Surrogate.geometry).  That d* has corners on the stable flying branch
+# (the minimum moves from a trailing-edge corner to the protrusion: femto-six's S-curve
+# design 25 has a d* peak 0.19 nm high and 0.013 wide in s at TP = 0.35 nm) which a coarse
+# grid cuts off.  Held-out stable states of femto-six (mean / max, nm) with 96 / 128 / 144 /
+# 160 / 192 / 384 flying nodes: 0.00889 / 0.00867 / 0.00859 / 0.00854 / 0.00855 / 0.00853 and
+# 0.146 / 0.092 / 0.071 / 0.071 / 0.071 / 0.071; 48 / 96 / 192 contact nodes alike.  The
+# network's own d* is smooth (femto-small), and 96 nodes cost a third less time than 160.
+N_GRID = (96, 48)
+N_GRID_GEOMETRY = (160, 48)
 
 
 class OutOfDomainWarning(UserWarning):
@@ -247,9 +268,21 @@ class Surrogate:
         :class:`~surrogate.store.ModelFileError` naming it)."""
         members, meta = store.load_members(path)
         sur = cls.from_members(members, meta)
+        try:
+            sur.fold_shape  # noqa: B018 (checked here, not at the first prediction)
+        except ValueError as exc:
+            raise store.ModelFileError(f"{Path(path) / METADATA_FILE}: {exc}") from None
         if meta.get("spacing_geometry") is not None:
             sur.geometry = store.load_geometry(path, meta["spacing_geometry"])
         return sur
+
+    @property
+    def fold_shape(self) -> dict:
+        """How the fold law shapes TP(s) at the onset (:func:`surrogate.landmarks.pin_curves`):
+        {"mode", "half_width"}, the model's ``fold_shape`` (chosen at training on the
+        members' validation designs: :func:`surrogate.training.choose_fold_shape`), or
+        :data:`~surrogate.landmarks.DEFAULT_FOLD_SHAPE` for a model saved without one."""
+        return check_fold_shape((self.metadata.get("fold_shape") or {}).get("used"))
 
     # -- uncertainty ----------------------------------------------------------------------
     @property
@@ -357,6 +390,7 @@ class Surrogate:
         start_geometry = (self.geometry is not None and branch == 0
                           and all(f"start_{t}" in names and t in self.targets for t in START_ATTITUDE))
         probes = torch.tensor([x for p in pins for x in p["probe"]]) if pins else torch.zeros(0)
+        shape = self.fold_shape
         per = max(1, chunk_rows // (m + len(probes)))
         ys, ls = [], []
         with torch.inference_mode():
@@ -369,7 +403,7 @@ class Surrogate:
                 if self.geometry is not None and branch == 0:  # d* from the member's own TP, fh, pitch, roll
                     y = self._geometric_min_spacing(da, sx, y)
                 if pinned:
-                    y, logit = pin_curves(pins, sa, y, logit, self.model.landmarks(da), self.targets)
+                    y, logit = pin_curves(pins, sa, y, logit, self.model.landmarks(da), self.targets, shape)
                 if start_geometry:
                     y = self._geometric_min_spacing(da, sa, y, (sa < START_PIN_STRETCH).to(sa.dtype))
                 ys.append(y)
@@ -445,7 +479,7 @@ class Surrogate:
         return _convert(out, as_torch)
 
     # -- every equilibrium at a TP ------------------------------------------------------------
-    def predict(self, designs, tp_nm=None, max_states: int = 3, n_grid: tuple[int, int] = (96, 48),
+    def predict(self, designs, tp_nm=None, max_states: int = MAX_STATES, n_grid: tuple[int, int] | None = None,
                 refine: int = 0) -> dict:
         """Every equilibrium the branches give at each query TP.
 
@@ -473,12 +507,14 @@ class Surrogate:
           ``in_domain_<name>`` (B) per design parameter and for ``tp_nm``; a query outside
           it raises an :class:`OutOfDomainWarning` (the answer is an extrapolation)
 
-        with S = ``max_states`` and padding NaN (``branch`` -1, ``stable`` False); states are
-        ordered flying before contact and by s within a branch.  Where a TP has more states
-        than ``max_states`` (four in the bistable range of a slider whose contact branch ends
-        at a fold, e.g. on a skewed disk; or a network's wiggle) the stable ones are kept
-        first, with a warning.  ``n_grid`` is the number of
-        grid positions per branch used to bracket the crossings.  With ``refine = 0`` (the
+        with S = ``max_states`` (:data:`MAX_STATES`: four, as in the bistable range just
+        above the end of a contact branch that ends at a fold, e.g. on a skewed disk) and
+        padding NaN (``branch`` -1, ``stable`` False); states are ordered flying before
+        contact and by s within a branch.  Where a TP has more states than ``max_states``
+        (a network's wiggle, or a smaller ``max_states``) the stable ones are kept first,
+        with a warning.  ``n_grid`` is the number of grid positions per branch (flying,
+        contact) used to bracket the crossings (None: :data:`N_GRID`, or
+        :data:`N_GRID_GEOMETRY` with d* from the slider's surface).  With ``refine = 0`` (the
         default, fastest) the state is interpolated linearly from the grid's ensemble
         statistics; ``refine = n`` instead takes n regula-falsi steps on the model and
         evaluates the ensemble at the root (exact to the model, ~n+1 more evaluations per
@@ -493,6 +529,8 @@ class Surrogate:
         return out
 
     def _states(self, d, tp, max_states, n_grid, refine) -> dict:
+        if n_grid is None:
+            n_grid = N_GRID if self.geometry is None else N_GRID_GEOMETRY
         q = len(tp)
         uniq, inv = unique_rows(d)
         found_b, found_s, found_q, found_y, found_p = [], [], [], [], []
@@ -648,7 +686,7 @@ class Surrogate:
         axis (``branch`` -1 and NaN where no stable state is predicted), with the domain
         flags."""
         d, tp, shape, as_torch = self._parse(designs, tp_nm)
-        res = self._states(d, tp, kw.pop("max_states", 3), kw.pop("n_grid", (96, 48)), kw.pop("refine", 0))
+        res = self._states(d, tp, kw.pop("max_states", MAX_STATES), kw.pop("n_grid", None), kw.pop("refine", 0))
         uniq, inv = unique_rows(d)
         onset_s = self._boundaries(uniq, kw.pop("n_boundary", 512))["onset_s"][inv]
         onset_s = torch.where(torch.isnan(onset_s), torch.full_like(onset_s, 2.0), onset_s)  # never unstable

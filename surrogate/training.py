@@ -24,7 +24,7 @@ from lightning.pytorch.cli import LightningCLI
 
 from physics.files import atomic_write_text
 from surrogate.data import BRANCH_COORDINATES, EquilibriumDataModule
-from surrogate.landmarks import LANDMARK_RESIDUAL, first_loss_row
+from surrogate.landmarks import DEFAULT_FOLD_SHAPE, FOLD_SHAPE_CANDIDATES, LANDMARK_RESIDUAL, first_loss_row
 from surrogate.model import SurrogateMLP
 from surrogate.plots import curves_figure
 from surrogate.predict import Surrogate
@@ -195,7 +195,9 @@ def fit_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "run
             sur.metadata["min_spacing_choice"] = choice
             sur.geometry = geo if (geometry == "geometry" or choice["geometry_better"]) else None
             choice["used"] = sur.geometry is not None
-    sur.metadata["calibration"] = calibrate(sur, dm)  # (with d* as it will be predicted)
+    if hasattr(sur.model, "landmarks"):
+        sur.metadata["fold_shape"] = choose_fold_shape(sur, dm)
+    sur.metadata["calibration"] = calibrate(sur, dm)  # (with d* and TP(s) as they will be predicted)
     sur.save(out)
     info = {"train_seconds": round(time.perf_counter() - t0, 1), "member_test": member_tests,
             "member_checkpoints": ckpts}
@@ -317,6 +319,54 @@ def choose_landmark_residuals(members: list, dm: EquilibriumDataModule) -> dict:
     return out
 
 
+FOLD_SHAPE_WINDOW = 0.1  # the flying states within this of the fold (in branch_frac) score a fold shape
+
+
+def fold_shape_scores(sur: Surrogate, dm: EquilibriumDataModule, shapes=FOLD_SHAPE_CANDIDATES) -> list[dict]:
+    """Each fold shape (:data:`~surrogate.landmarks.FOLD_SHAPE_CANDIDATES`) scored by the
+    members, each alone on its own validation designs, at the dataset's flying states within
+    :data:`FOLD_SHAPE_WINDOW` of the fold (TP >= 0) through the TP inversion (as
+    :func:`evaluate` queries them): [{"shape", "states", "found", "stability_misses",
+    "inverted_mae_min_spacing_nm"}] in the order of ``shapes``."""
+    cols = dm.columns
+    near = ((cols["branch_contact"] < 0.5) & (np.abs(cols["branch_frac"] - 0.5) <= FOLD_SHAPE_WINDOW)
+            & (cols["tp_nm"] >= 0))
+    tally = [{"shape": dict(sh), "states": 0, "found": 0, "stability_misses": 0, "err": 0.0} for sh in shapes]
+    for k, m in enumerate(sur.members):
+        rows = np.flatnonzero(near & np.isin(cols["design_id"], member_val_designs(dm, k)))
+        if not len(rows):
+            continue
+        one = Surrogate.from_members([m], dict(sur.metadata))
+        one.geometry = sur.geometry
+        for t, sh in zip(tally, shapes):
+            one.metadata["fold_shape"] = {"used": dict(sh)}
+            found, right, err = _inverted_states(one, cols, rows)
+            t["states"] += len(rows)
+            t["found"] += int(found.sum())
+            t["stability_misses"] += int((~right & found).sum())
+            t["err"] += float(err[found].sum())
+    for t in tally:
+        t["inverted_mae_min_spacing_nm"] = t.pop("err") / t["found"] if t["found"] else math.nan
+    return tally
+
+
+def choose_fold_shape(sur: Surrogate, dm: EquilibriumDataModule) -> dict:
+    """The fold shape (:func:`surrogate.landmarks.pin_curves`) that gets the most of the
+    members' validation states near the fold right (:func:`fold_shape_scores`: the fewest
+    states missed or of the wrong stability; then the lower d* error; then the earlier
+    candidate, the additive correction first).  Returns {"used", "scores"} (the model's
+    ``fold_shape`` metadata; without validation states near a fold: the default).
+    (femto-six: the network's TP(s) dips either side of its fold and the additive correction
+    leaves two spurious maxima there; blending over 0.03 cut the members' misses from 563
+    to 451 of 6,595 states and their d* error from 0.036 to 0.022 nm.  femto-small: all but
+    a tie.)"""
+    scores = fold_shape_scores(sur, dm)
+    usable = [t for t in scores if t["found"]]
+    best = min(usable, key=lambda t: (t["states"] - t["found"] + t["stability_misses"],
+                                      t["inverted_mae_min_spacing_nm"]), default=None)
+    return {"used": best["shape"] if best else dict(DEFAULT_FOLD_SHAPE), "scores": scores}
+
+
 def calibrate(sur: Surrogate, dm: EquilibriumDataModule, coverage: float = COVERAGE) -> dict:
     """The error the ensemble's spread does not see, per output, from held-out residuals.
 
@@ -397,6 +447,7 @@ def train_ensemble(config: str = DEFAULT_CONFIG, members: int = 5, out: str = "r
     metrics["min_spacing_source"] = {"source": "geometry" if sur.geometry is not None else "network",
                                      "choice": sur.metadata.get("min_spacing_choice"),
                                      **(sur.geometry.info if sur.geometry is not None else {})}
+    metrics["fold_shape"] = sur.metadata.get("fold_shape") or {"used": sur.fold_shape}
     ver = None
     if verify_designs:
         ids = dm.splits["test"][:verify_designs]
@@ -527,17 +578,10 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     # TP, e.g. the flying branch's start for a point on its unstable tail).  Over the solver
     # states a user can ask about: those at TP >= 0 (the unstable tail can dip below 0).
     q = cols["tp_nm"][m] >= 0
-    st = sur.predict({c: cols[c][m][q] for c in sur.design_parameters}, cols["tp_nm"][m][q])
-    ds = np.abs(st["s"] - cols["branch_frac"][m][q][:, None])
-    cand = np.where((st["branch"] == br[q][:, None]) & (ds <= STATE_MATCH_TOL), ds, np.inf)
-    j = cand.argmin(1)
-    found = np.isfinite(cand.min(1))
-    pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
+    found, right, ds_err = _inverted_states(sur, cols, np.flatnonzero(m)[q])
     res["inverted_points"] = int(q.sum())  # (the held-out solver states at TP < 0 are not queried)
     res["inverted_found_fraction"] = float(found.mean())
-    res["inverted_mae_min_spacing_nm"] = float(
-        np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][m][q])[found].mean())
-    right = (pick("p_stable") >= 0.5) == stable[q]
+    res["inverted_mae_min_spacing_nm"] = float(ds_err[found].mean())
     res["inverted_stability_accuracy"] = float(right[found].mean())
     # the same over the states farther from both of their design's boundaries than the traces
     # locate a boundary (SOLVER_TOL_NM: they bisect each change of stability to within it; the states they
@@ -558,6 +602,21 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     if dm.boundary_splits is not None and len(dm.boundary_splits[split]):
         out["boundary_data"] = boundary_data_errors(sur, dm, split)
     return out
+
+
+def _inverted_states(sur: Surrogate, cols: dict, rows: np.ndarray):
+    """The dataset's states ``rows`` through the TP inversion: of the predicted states at a
+    state's TP on its branch, the one nearest its position, if within
+    :data:`STATE_MATCH_TOL` of it.  Returns (found, stability right, |d* error|), each
+    (len(rows),) (the last two meaningful where found)."""
+    st = sur.predict({c: cols[c][rows] for c in sur.design_parameters}, cols["tp_nm"][rows])
+    ds = np.abs(st["s"] - cols["branch_frac"][rows][:, None])
+    cand = np.where((st["branch"] == cols["branch_contact"][rows].astype(int)[:, None]) & (ds <= STATE_MATCH_TOL),
+                    ds, np.inf)
+    j = cand.argmin(1)
+    pick = lambda k: st[k][np.arange(len(j)), j]  # noqa: E731
+    right = (pick("p_stable") >= 0.5) == cols["stable"][rows].astype(bool)
+    return np.isfinite(cand.min(1)), right, np.abs(pick("min_spacing_nm") - cols["min_spacing_nm"][rows])
 
 
 def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarray) -> dict:

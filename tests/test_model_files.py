@@ -193,3 +193,21 @@ def test_training_loads_its_checkpoints_weights_only_and_from_its_run_folder(tmp
     with pytest.raises(ModelFileError, match="best.ckpt"):
         load_checkpoint(ckpt)
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("bad, match", [({"mode": "cubic", "half_width": 0.03}, "mode must be one of"),
+                                        ({"mode": "blend", "half_width": 0.5}, "half_width must be a number"),
+                                        ({"mode": "blend", "half_width": "0.03"}, "half_width must be"),
+                                        ({"mode": "blend"}, "fold_shape must be")])
+def test_a_bad_fold_shape_is_refused_at_load(folder, bad, match):
+    """A model whose ``fold_shape`` (surrogate.landmarks.pin_curves) is not one it knows is a
+    ModelFileError naming the file and the value when it is loaded, not an error at the
+    first prediction; a model saved without one gets the default (additive)."""
+    from surrogate.landmarks import DEFAULT_FOLD_SHAPE
+
+    assert Surrogate.load(folder).fold_shape == DEFAULT_FOLD_SHAPE
+    meta = json.loads((folder / METADATA_FILE).read_text())
+    meta["fold_shape"] = {"used": bad}
+    (folder / METADATA_FILE).write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=f"{METADATA_FILE}: .*{match}"):
+        Surrogate.load(folder)

@@ -15,7 +15,7 @@ import torch
 from surrogate.data import BRANCH_INPUTS, DEFAULT_TARGETS, EquilibriumDataModule, add_branch_frac
 from surrogate.landmarks import LANDMARKS, model_landmarks
 from surrogate.model import SurrogateMLP
-from surrogate.predict import Surrogate
+from surrogate.predict import MAX_STATES, Surrogate
 from surrogate.store import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -357,8 +357,8 @@ def test_ensemble_mean_std_shapes_and_types(tmp_path):
             np.testing.assert_allclose(std[:, at], 0.0, atol=1e-5)
             assert np.all(std[:, ~at] > 0), (branch, t)
     res = sur.predict(designs, tp_nm=np.array([1.0, 5.0, 9.0]))
-    assert isinstance(res["min_spacing_nm"], np.ndarray) and res["min_spacing_nm"].shape == (3, 3)
-    assert res["n_states"].shape == (3,) and res["min_spacing_nm_std"].shape == (3, 3)
+    assert isinstance(res["min_spacing_nm"], np.ndarray) and res["min_spacing_nm"].shape == (3, MAX_STATES)
+    assert res["n_states"].shape == (3,) and res["min_spacing_nm_std"].shape == (3, MAX_STATES)
     rt = sur.predict({k: torch.tensor(v) for k, v in designs.items()}, tp_nm=torch.tensor([1.0, 5.0, 9.0]))
     assert isinstance(rt["min_spacing_nm"], torch.Tensor) and isinstance(rt["n_states"], torch.Tensor)
     np.testing.assert_allclose(rt["min_spacing_nm"].numpy(), res["min_spacing_nm"], rtol=1e-6, equal_nan=True)
@@ -379,16 +379,18 @@ def test_tp_inversion_finds_every_branch_state(parabola):
     designs = {"lube_nm": np.array([1.0, 1.0, 1.0, 0.5]), "steepness": np.ones(4)}
     r = parabola.predict(designs, tp_nm=np.array([30.0, 42.0, 2.0, 30.0]), refine=3)
     np.testing.assert_array_equal(r["n_states"], [3, 1, 2, 1])
-    np.testing.assert_array_equal(r["branch"], [[0, 0, 1], [1, -1, -1], [0, 0, -1], [1, -1, -1]])
+    assert r["branch"].shape == (4, MAX_STATES) and (r["branch"][:, 3:] == -1).all()  # (padding)
+    np.testing.assert_array_equal(r["branch"][:, :3], [[0, 0, 1], [1, -1, -1], [0, 0, -1], [1, -1, -1]])
     h = math.sqrt(0.95 / 4)
     s_exp = [[0.25, 0.75, 0.625], [0.925, np.nan, np.nan], [0.5 - h, 0.5 + h, np.nan], [0.625, np.nan, np.nan]]
-    np.testing.assert_allclose(r["s"], s_exp, atol=1e-5)
+    np.testing.assert_allclose(r["s"][:, :3], s_exp, atol=1e-5)
     ds_exp = [[8.0, 4.0, -1.625], [-1.925, np.nan, np.nan], [10 - 8 * (0.5 - h), 10 - 8 * (0.5 + h), np.nan],
               [-1.625, np.nan, np.nan]]
-    np.testing.assert_allclose(r["min_spacing_nm"], ds_exp, atol=1e-4)
-    np.testing.assert_allclose(r["tp_nm"][0], [30.0, 30.0, 30.0], atol=1e-3)
-    np.testing.assert_allclose(r["min_spacing_nm_std"][0], [DELTA] * 3, atol=1e-6)
-    np.testing.assert_array_equal(r["stable"][0], [True, False, True])
+    np.testing.assert_allclose(r["min_spacing_nm"][:, :3], ds_exp, atol=1e-4)
+    assert np.isnan(r["min_spacing_nm"][:, 3:]).all()
+    np.testing.assert_allclose(r["tp_nm"][0, :3], [30.0, 30.0, 30.0], atol=1e-3)
+    np.testing.assert_allclose(r["min_spacing_nm_std"][0, :3], [DELTA] * 3, atol=1e-6)
+    np.testing.assert_array_equal(r["stable"][0], [True, False, True, False])
     # the default, grid interpolation without model refinement: same states, close values
     fast = parabola.predict(designs, tp_nm=np.array([30.0, 42.0, 2.0, 30.0]))
     np.testing.assert_array_equal(fast["branch"], r["branch"])
@@ -415,6 +417,35 @@ def test_more_states_than_max_states_keep_the_stable_ones(parabola):
     np.testing.assert_array_equal(r["branch"][0], [0, 1])
     np.testing.assert_allclose(r["s"][0], [0.25, 0.625], atol=1e-5)
     assert r["stable"][0].all()
+
+
+class FoldEndEnsemble(ParabolaEnsemble):
+    """ParabolaEnsemble whose contact branch ends at a fold (as on a skewed disk): contact TP =
+    9 + 400 (s - 0.1)^2, its minimum TP = 9 at the end s = 0.1, where the logit 50 (s - 0.1)
+    changes sign."""
+
+    def __call__(self, x):
+        y, logit = super().__call__(x)
+        contact, s = x[:, 2] > 0.5, x[:, 3]
+        y[..., 0] = torch.where(contact, 9 + 400 * (s - 0.1) ** 2, y[..., 0])
+        return y, logit
+
+
+def test_a_tp_just_above_a_fold_end_has_four_states_and_predict_returns_them():
+    """Reference: FoldEndEnsemble in closed form.  lube = 1, TP = 10: flying s = 1/2 -+ sqrt(0.75)/2
+    (stable, unstable) and contact s = 0.1 -+ 0.05 (unstable past the end, stable): four
+    equilibria, all returned by default (MAX_STATES) without a warning, in branch order."""
+    import warnings
+
+    sur = Surrogate(FoldEndEnsemble(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata={"fixed_parameters": {}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = sur.predict({"lube_nm": np.ones(1), "steepness": np.ones(1)}, tp_nm=np.array([10.0]), refine=3)
+    h = math.sqrt(0.75) / 2
+    np.testing.assert_array_equal(r["n_states"], [4])
+    np.testing.assert_array_equal(r["branch"][0], [0, 0, 1, 1])
+    np.testing.assert_allclose(r["s"][0], [0.5 - h, 0.5 + h, 0.05, 0.15], atol=1e-5)
+    np.testing.assert_array_equal(r["stable"][0], [True, False, False, True])
 
 
 def test_stable_state_follows_flying_then_contact(parabola):
@@ -652,15 +683,19 @@ class PinnedFoldLaw(PinnedEnds):
         return torch.cat([b, torch.full_like(b[..., :1], self.c)], -1)
 
 
-def test_the_fold_law_sets_the_curvature_at_the_fold():
+@pytest.mark.parametrize("shape", [None, {"mode": "blend", "half_width": 0.03}])
+def test_the_fold_law_sets_the_curvature_at_the_fold(shape):
     """Reference: PinnedFoldLaw in closed form.  With the fold law's c the flying curve keeps
     its fold (TP 40.5 and d* 6.2 at s = 1/2, the maximum of TP there) and its slope
     d*'(1/2) = -8, and its curvature there becomes -TP''(1/2) / 2 = 8^2 / c^2, so d* - 6.2 =
-    c sqrt(40.5 - TP) near the fold; farther than 0.05 from it (and without a c) the curve is
-    PinnedEnds'."""
+    c sqrt(40.5 - TP) near the fold; farther than the fold shape's half-width (the default,
+    additive: 0.05) from it (and without a c) the curve is PinnedEnds'.  The blend (a
+    model's ``fold_shape``): within the window TP is (1 - w) PinnedEnds' + w (40.5 - 64 / c^2
+    (s - 1/2)^2), w = (1 - y^2)^2, y = (s - 1/2) / half-width."""
     design = {"lube_nm": np.array([1.0]), "steepness": np.ones(1)}
     n = 20001  # s step 5e-5
-    meta = {"fixed_parameters": {}}
+    meta = {"fixed_parameters": {}, **({"fold_shape": {"used": shape}} if shape else {})}
+    hw = shape["half_width"] if shape else 0.05
     plain = Surrogate(PinnedFoldLaw(math.nan), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta).branch_curves(design, n=n)
     ref = Surrogate(PinnedEnds(), BRANCH_INPUTS, DEFAULT_TARGETS, metadata=meta).branch_curves(design, n=n)
     np.testing.assert_array_equal(plain["flying"]["tp_nm"], ref["flying"]["tp_nm"])
@@ -676,8 +711,15 @@ def test_the_fold_law_sets_the_curvature_at_the_fold():
         assert curv == pytest.approx(64 / c**2, rel=2e-2)  # (float32 differences of 2e-4 nm)
         j = i - 2 * h  # s = 0.498: d* from the fold law (the window's (1 - y^2)^2 is 0.997 there)
         assert ds[j] - 6.2 == pytest.approx(c * math.sqrt(40.5 - tp[j]), rel=1e-2)
-        far = np.abs(np.linspace(0, 1, n) - 0.5) >= 0.05
+        grid = np.linspace(0, 1, n)
+        far = np.abs(grid - 0.5) >= hw
         np.testing.assert_allclose(fly["tp_nm"][0][far], ref["flying"]["tp_nm"][0][far], atol=1e-4)
+        if shape:
+            y = (grid[~far] - 0.5) / hw
+            w = (1 - y**2) ** 2
+            law = 40.5 - 64 / c**2 * (grid[~far] - 0.5) ** 2
+            np.testing.assert_allclose(fly["tp_nm"][0][~far], (1 - w) * ref["flying"]["tp_nm"][0][~far] + w * law,
+                                       atol=2e-4)
 
 
 class NamedFoldLaw(PinnedFoldLaw):
@@ -1035,3 +1077,28 @@ def test_the_landmark_head_takes_logs_of_positive_parameters_and_a_skew_as_it_is
     names = ["lube_nm", "skew_deg", "load_gf"]
     np.testing.assert_allclose(design_features(names, d), want, atol=1e-12)
     np.testing.assert_allclose(design_features(names, torch.tensor(d)).numpy(), want, atol=1e-12)
+
+
+def test_the_fold_shape_is_the_one_that_gets_the_most_validation_states_right(monkeypatch):
+    """Reference: hand-set scores.  choose_fold_shape takes the fewest states missed (not
+    found) or of the wrong stability, then the lower d* error, then the earlier candidate;
+    without a state near a fold the default (additive)."""
+    from surrogate import training
+    from surrogate.landmarks import DEFAULT_FOLD_SHAPE, FOLD_SHAPE_CANDIDATES
+
+    def scores(rows):
+        return lambda sur, dm: [{"shape": dict(sh), "states": n, "found": f, "stability_misses": w,
+                                 "inverted_mae_min_spacing_nm": e}
+                                for sh, (n, f, w, e) in zip(FOLD_SHAPE_CANDIDATES, rows)]
+
+    cases = [  # (states, found, wrong stability, d* MAE) per candidate -> the index chosen
+        ([(100, 90, 8, 0.03), (100, 88, 1, 0.05), (100, 89, 1, 0.02), (100, 90, 9, 0.01)], 2),  # femto-six-like
+        ([(100, 99, 0, 0.017), (100, 99, 0, 0.032), (100, 99, 0, 0.025), (100, 99, 0, 0.016)], 3),  # a tie: d*
+        ([(100, 99, 0, 0.02)] * 4, 0),  # all alike: the first
+    ]
+    for rows, want in cases:
+        monkeypatch.setattr(training, "fold_shape_scores", scores(rows))
+        got = training.choose_fold_shape(None, None)
+        assert got["used"] == FOLD_SHAPE_CANDIDATES[want] and len(got["scores"]) == 4
+    monkeypatch.setattr(training, "fold_shape_scores", scores([(0, 0, 0, math.nan)] * 4))
+    assert training.choose_fold_shape(None, None)["used"] == DEFAULT_FOLD_SHAPE
