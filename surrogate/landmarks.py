@@ -582,6 +582,8 @@ def check_fold_shape(shape) -> dict:
         raise ValueError(f"fold_shape half_width must be a number in (0, {_ONSET_PIN_WIDTH}] "
                          f"(the onset pin's reach), got {hw!r}")
     return {"mode": shape["mode"], "half_width": float(hw)}
+
+
 PINS = {0: [_pin_spec(FLYING_KNOTS[1], (FLYING_KNOTS[1] - _ONSET_PIN_WIDTH, FLYING_KNOTS[1],
                                         FLYING_KNOTS[1] + _ONSET_PIN_WIDTH), "onset", True, True, fold_law=True),
              _pin_spec(0.0, (0.0, _END_PIN_WIDTH), "start", False, False, attitude=START_ATTITUDE)],

@@ -6,13 +6,12 @@ The branch network (:mod:`surrogate.model`) knows each branch as a curve in a po
 whole solid-contact branch, from its low-TP end up to the top of the traced range).  At a
 query TP, :meth:`Surrogate.predict` evaluates each branch on a grid in ``s`` (96 and 48
 points by default, 160 and 48 with d* from the slider's surface: :data:`N_GRID`), finds
-every ``s`` where the ensemble-mean TP(s)
-crosses the query and interpolates the ensemble's statistics there (or, with ``refine``, takes regula-falsi
-steps on the model itself) -- so a design gets 0 to 4 states at a TP (typically two
-flying states, stable and unstable, below the fold, plus the contact state above the
-contact branch's end, and its unstable twin just above an end that is a fold), never an
-average of branches.  States exist only where a branch
-was traced (TP in the dataset's range).
+every ``s`` where the ensemble-mean TP(s) crosses the query and interpolates the
+ensemble's statistics there (or, with ``refine``, takes regula-falsi steps on the model
+itself) -- so a design gets 0 to 4 states at a TP (typically two flying states, stable and
+unstable, below the fold, plus the contact state above the contact branch's end, and its
+unstable twin just above an end that is a fold), never an average of branches.  States
+exist only where a branch was traced (TP in the dataset's range).
 
 Landmarks.  Each member's curves are pinned to its landmark head (the onset at s = 0.5 on
 the flying branch: TP, d*, dTP/ds = 0 and P(stable) = 1/2; the end at s = 0.05 on the

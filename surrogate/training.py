@@ -357,9 +357,9 @@ def choose_fold_shape(sur: Surrogate, dm: EquilibriumDataModule) -> dict:
     candidate, the additive correction first).  Returns {"used", "scores"} (the model's
     ``fold_shape`` metadata; without validation states near a fold: the default).
     (femto-six: the network's TP(s) dips either side of its fold and the additive correction
-    leaves two spurious maxima there; blending over 0.03 cut the members' misses from 563
-    to 451 of 6,595 states and their d* error from 0.036 to 0.022 nm.  femto-small: all but
-    a tie.)"""
+    leaves two spurious maxima there; blending over 0.02 takes the members' states missed or
+    wrong from 483 to 450 of 6,595 -- of the wrong stability 223 to 7 -- and their d* error
+    from 0.033 to 0.020 nm.  femto-small: a tie, broken by d*, 0.0166 -> 0.0161 nm.)"""
     scores = fold_shape_scores(sur, dm)
     usable = [t for t in scores if t["found"]]
     best = min(usable, key=lambda t: (t["states"] - t["found"] + t["stability_misses"],
