@@ -13,8 +13,11 @@ and the difference of the two onsets in TP (the continuation's is located to 0.0
 Then one design's verification (what ``surrogate.verify`` runs per design:
 ``Case.locate(onset_guess, end_guess)`` from guesses ``--offset`` nm below the onset and
 above the end) with ``method="continuation"`` (follow and bisect) against
-``method="direct"`` (the default: the fold and the end solved for from the chained states):
-equilibria (an augmented Newton iteration counted as one), seconds, and both boundaries.
+``method="direct"`` (the default: the fold and the end solved for from the chained states),
+and ``direct`` with ``starts``: the states near the guesses solved for from attitudes (the
+dataset's there, off by ATTITUDE_ERROR: what ``verify`` passes from the surrogate's
+prediction) instead of carried there: equilibria (an augmented Newton iteration counted as
+one), seconds, and both boundaries.
 Last, a design verified after its nearest neighbour in the dataset (what ``verify`` does
 for every design after the first of a batch: ``verify_design`` with the neighbour's solver
 states, :func:`physics.dataset.warm_start`) against follow-and-bisect on the same design,
@@ -79,19 +82,36 @@ def main(argv=None) -> None:
             continue
         end = float(bds["tp_nm"][r_end])
         res = {}
-        for method in ("continuation", "direct"):
+        on_guess, end_guess = onset - args.offset, end + args.offset
+        starts = {"flying": dataset_attitude(pts, i, ["flying"], on_guess - 1.0),  # (locate's margin: 1 nm)
+                  "contact": dataset_attitude(pts, i, ["contact_down", "contact_up"], end_guess + 1.0)}
+        for method in ("continuation", "direct", "direct, from attitudes"):
             t = time.perf_counter()
-            res[method] = r = case.locate(onset - args.offset, end + args.offset, tuple(space.parameters["tp_nm"]),
-                                          method=method)
+            res[method] = r = case.locate(on_guess, end_guess, tuple(space.parameters["tp_nm"]),
+                                          method=method.split(",")[0], starts=starts if "," in method else None)
             dt = time.perf_counter() - t
             fmt = lambda b: f"{b.tp_nm:.4f}" if b is not None else "none"  # noqa: E731
             diff = ""
-            if method == "direct" and all(x.onset and x.end for x in res.values()):
+            if method != "continuation" and all(x.onset and x.end for x in res.values()):
                 c = res["continuation"]
                 diff = f"{r.onset.tp_nm - c.onset.tp_nm:+.1e} / {r.end.tp_nm - c.end.tp_nm:+.1e} nm"
             print(f"| {i} | {method} | {r.equilibria} ({r.augmented_iterations}) | {dt:.1f} | {fmt(r.onset)} "
                   f"| {fmt(r.end)} | {diff} |", flush=True)
     neighbour_verification(pts, bds, space, params, [v[0] for v in verified], args.offset)
+
+
+ATTITUDE_ERROR = (0.05, 0.3, 0.1)  # nm, urad, urad: a surrogate's attitude error (femto-small's held out: 0.01-0.03 nm)
+
+
+def dataset_attitude(pts, design_id, kinds, tp):
+    """The stable state of the dataset's branches ``kinds`` of a design at ``tp``, interpolated
+    in TP, its fh, pitch and roll off by ATTITUDE_ERROR (a surrogate's predicted attitude)."""
+    from physics.equilibrium import AttitudeGuess
+
+    m = (pts["design_id"] == design_id) & np.isin(pts["branch_kind"], kinds) & (pts["stable"] > 0.5)
+    o = np.argsort(pts["tp_nm"][m])
+    return AttitudeGuess(*(float(np.interp(tp, pts["tp_nm"][m][o], pts[t][m][o])) + e
+                           for t, e in zip(("fh_transducer_nm", "pitch_urad", "roll_urad"), ATTITUDE_ERROR)))
 
 
 def neighbour_verification(pts, bds, space, params, ids, offset) -> None:

@@ -25,6 +25,7 @@ from .continuation import (
     trace_branches,
 )
 from .equilibrium import (
+    AttitudeGuess,
     Disturbance,
     Equilibrium,
     PressureField,
@@ -51,9 +52,9 @@ from .slider import (
 )
 
 __all__ = [
-    "Boundary", "Branch", "BranchSet", "Case", "Conditions", "ContinuationSettings", "Disturbance", "Equilibrium", "GF",
-    "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult", "Protrusion",
-    "ProtrusionMap", "Region", "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status",
+    "AttitudeGuess", "Boundary", "Branch", "BranchSet", "Case", "Conditions", "ContinuationSettings", "Disturbance",
+    "Equilibrium", "GF", "GridSettings", "InterfaceParams", "LocalBoundaries", "PressureField", "PressureResult",
+    "Protrusion", "ProtrusionMap", "Region", "Slider", "SliderFormatError", "SolverSettings", "SolverState", "Status",
     "interface_pressures", "interface_table", "load_protrusion_map", "load_slider", "locate_boundaries", "make_grid",
     "recess_from_array", "save_cml", "save_protrusion_map", "slip", "solve_equilibrium", "solve_pressure",
     "sweep_protrusion", "trace_branches",

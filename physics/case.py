@@ -119,11 +119,11 @@ class Case:
         return locate_end(self, start, settings)
 
     def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0), settings=None,
-               margin_nm: float = 1.0, chain_step_nm: float = 5.0, method: str = "direct"):
+               margin_nm: float = 1.0, chain_step_nm: float = 5.0, method: str = "direct", starts=None):
         """The onset and end near guesses (:func:`physics.locate_boundaries`)."""
         from .continuation import locate_case
 
-        return locate_case(self, onset_guess, end_guess, tp_nm, settings, margin_nm, chain_step_nm, method)
+        return locate_case(self, onset_guess, end_guess, tp_nm, settings, margin_nm, chain_step_nm, method, starts)
 
 
 @lru_cache(maxsize=4)  # bounded: holds its sliders (and their models) until pushed out

@@ -347,12 +347,18 @@ class LocalBoundaries:
 
 LOCATE_METHODS = ("direct", "continuation")
 CONTACT_CHAIN_STEP_NM = 2.5
+# The fold solved for from a state margin below the guessed onset (0.5-2 nm) takes a larger
+# first step than FoldSettings' default cap (0.1 = 1 nm instead of 0.2 nm): 6-8 iterations
+# instead of 9-17 on femto-small's designs 0, 5, 10 (the same folds to 1e-12 nm); the end's
+# default cap is kept (its branch point takes 8-9 either way)
+NEAR_FOLD = dict(radius=0.1)
 
 
 def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
                       interface=None, profile="B", conditions=None, grid=None,
                       settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
-                      chain_step_nm: float = 5.0, method: str = "direct") -> LocalBoundaries:
+                      chain_step_nm: float = 5.0, method: str = "direct",
+                      starts: dict | None = None) -> LocalBoundaries:
     """Find the onset (first loss of stability of the flying branch) and the end (where the
     contact branch loses stability going down in TP) of one design, tracing only near
     guesses of them.
@@ -378,14 +384,21 @@ def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None
     the singular point nearest the start, which is the first loss of stability when no
     other fold lies between them (true of every design traced so far).
     ``"continuation"``: today's follow-and-bisect only.
+
+    ``starts`` ({"flying": ..., "contact": ...}, :class:`physics.equilibrium.AttitudeGuess`
+    each, e.g. a surrogate's predicted states at ``onset_guess - margin_nm`` and
+    ``end_guess + margin_nm``): the state there is first solved for from that attitude (one
+    Newton solve, ~7 iterations) instead of carried there from TP = ``tp_nm[0]`` (flying) or
+    from the jump past the onset (contact); where it gives no stable state of its branch,
+    the state is carried there as without it (with a message).
     """
     return locate_case(keyword_case(slider, conditions, grid, profile, interface), onset_guess, end_guess, tp_nm,
-                       settings, margin_nm, chain_step_nm, method)
+                       settings, margin_nm, chain_step_nm, method, starts)
 
 
 def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
                 settings: ContinuationSettings | None = None, margin_nm: float = 1.0,
-                chain_step_nm: float = 5.0, method: str = "direct") -> LocalBoundaries:
+                chain_step_nm: float = 5.0, method: str = "direct", starts: dict | None = None) -> LocalBoundaries:
     """:func:`locate_boundaries` on a :class:`physics.Case`."""
     import time
 
@@ -415,11 +428,12 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
 
     def direct(name, eq, visited, lo, hi, on_branch):
         """The singular point from eq by the augmented system, or None (continuation next)."""
-        from .folds import locate_end, locate_fold
+        from .folds import FoldSettings, locate_end, locate_fold
 
         # (the end's start is on the contact branch, chained from the jump: on an asymmetric
         # slider the branch may be walked to its sharp fold where the fold system alone fails)
-        r = locate_fold(case, eq) if name == "flying" else locate_end(case, eq, approach="fallback")
+        r = (locate_fold(case, eq, FoldSettings(**NEAR_FOLD)) if name == "flying"
+             else locate_end(case, eq, approach="fallback"))
         out.equilibria += r.solves
         out.augmented_iterations += r.iterations
         tol = settings.boundary_tol
@@ -441,16 +455,35 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
         out.equilibria += len(br.points)
         return br.first_loss, br
 
+    def seeded(name, tp, on_branch):
+        """The state at tp from ``starts[name]`` (an AttitudeGuess), if a stable one of the branch."""
+        if name not in (starts or {}):
+            return None
+        eq = solve_case(case, tp, starts[name])
+        out.equilibria += 1
+        if eq.converged and eq.stable and on_branch(eq):
+            out.messages.append(f"{name}: started from the guessed attitude at TP = {tp:.3f} nm")
+            return eq
+        why = eq.message if not eq.converged else ("unstable" if not eq.stable else "on the other branch")
+        out.messages.append(f"{name}: the guessed attitude at TP = {tp:.3f} nm gave no stable state of the "
+                            f"branch ({why}); carried there instead")
+        return None
+
     # -- onset: the stable flying state carried up to below the guess, then the branch ----
-    base = solve_case(case, t_start)
-    out.equilibria += 1
-    if not (base.converged and base.stable):
-        out.messages.append(f"no stable flying equilibrium at TP = {t_start} nm: {base.message}")
-        return finish()
     d_floor = 0.0  # a flying state is not in solid contact (the contact branch has d* < 0)
     flying = lambda e: e.min_spacing_nm > d_floor  # noqa: E731
-    visited = [base]
-    start = chain(base, max(t_start, min(onset_guess - margin_nm, t_stop)), flying, visited)
+    t_below = max(t_start, min(onset_guess - margin_nm, t_stop))
+    start = seeded("flying", t_below, flying)
+    if start is not None:
+        visited = [start]
+    else:
+        base = solve_case(case, t_start)
+        out.equilibria += 1
+        if not (base.converged and base.stable):
+            out.messages.append(f"no stable flying equilibrium at TP = {t_start} nm: {base.message}")
+            return finish()
+        visited = [base]
+        start = chain(base, t_below, flying, visited)
     if method == "direct":
         out.onset = direct("flying", start, visited, start.protrusion_nm, t_stop, flying)
     if out.onset is not None:
@@ -466,17 +499,22 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
 
     # -- end: jump to contact, carried down to above the guess, then down the branch -----
     tp_jump = out.onset.tp_nm + JUMP_PAST_FOLD_NM
-    jump = jump_case(case, out.onset.point, tp_jump)
-    out.equilibria += 1
-    if jump is None:
-        out.messages.append("no stable contact state found past the onset")
-        return finish()
     in_contact = lambda e: below_onset(e, out.onset.min_spacing_nm)  # noqa: E731
-    visited = [jump]
-    # down the contact branch in shorter steps for the direct method: a step of 4-5 nm can
-    # land on an unstable state and leave the augmented Newton a start far above the end
-    step = min(chain_step_nm, CONTACT_CHAIN_STEP_NM) if method == "direct" else chain_step_nm
-    start = chain(jump, min(tp_jump, max(end_guess + margin_nm, t_start)), in_contact, visited, step)
+    t_above = min(tp_jump, max(end_guess + margin_nm, t_start))
+    start = seeded("contact", t_above, in_contact)
+    if start is not None:
+        visited = [start]
+    else:
+        jump = jump_case(case, out.onset.point, tp_jump)
+        out.equilibria += 1
+        if jump is None:
+            out.messages.append("no stable contact state found past the onset")
+            return finish()
+        visited = [jump]
+        # down the contact branch in shorter steps for the direct method: a step of 4-5 nm can
+        # land on an unstable state and leave the augmented Newton a start far above the end
+        step = min(chain_step_nm, CONTACT_CHAIN_STEP_NM) if method == "direct" else chain_step_nm
+        start = chain(jump, t_above, in_contact, visited, step)
     if method == "direct":
         out.end = direct("contact_down", start, visited, t_start, start.protrusion_nm, in_contact)
     if out.end is not None:

@@ -355,6 +355,27 @@ def _jsonable(obj):
 
 
 @dataclass(frozen=True)
+class AttitudeGuess:
+    """A start from an attitude alone (``solve_equilibrium(start=...)``), e.g. a surrogate's
+    predicted state: the fly height at the transducer (nm), pitch and roll (µrad).  The
+    pressure is solved from ambient at that attitude first, then the whole equilibrium by
+    Newton (at most 20 iterations, with no fallback: the result, converged or not, is the
+    state nearest the guess, and the caller checks its branch).  From within ~0.05 nm in fh,
+    0.3 µrad in pitch and 0.1 in roll of a stable flying state 0.3-1 nm below a fold, 7-8
+    Newton iterations, against 35-50 for a cold start there (femto-small's designs)."""
+
+    fh_transducer_nm: float
+    pitch_urad: float
+    roll_urad: float
+
+    def __post_init__(self):
+        for name in ("fh_transducer_nm", "pitch_urad", "roll_urad"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"AttitudeGuess.{name} must be a finite number, got {v!r}")
+
+
+@dataclass(frozen=True)
 class SolverState:
     """Where a solution sits in the solver's unknowns, to start another solve from
     (``solve_equilibrium(start=...)``): the interior pressures ``p`` (p / p_a) on a grid of
@@ -587,6 +608,14 @@ def _contact_start(model: ReynoldsModel, interface_forces, tp_m: float) -> np.nd
     return q
 
 
+def _transducer_above_te(model, v) -> float:
+    """The spacing at the transducer less h_te (m) at attitude v = (h_te, pitch, roll, TP)."""
+    L, B = model.L, model.B
+    tx, ty = model.slider.transducer_m
+    return float(v[1] * (L - tx) - v[2] * (ty - B / 2) + float(model.slider.recess(np.array(tx), np.array(ty)))
+                 - v[3] * (float(model.protrusion(np.array(tx), np.array(ty))) if model.protrusion else 0.0))
+
+
 def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float, interface_forces=None) -> Equilibrium:
     """The :class:`Equilibrium` of a Newton result.  Never raises for a result that did not
     converge (whatever phase it stopped in): that one comes back with ``converged`` False,
@@ -611,10 +640,7 @@ def build_equilibrium(model, conditions, nr: NewtonResult, protrusion_nm: float,
     dmin = float(model.node_spacing(v).min())
     if interface_forces is not None:
         dmin = min(dmin, interface_forces.min_spacing(v))
-    tx, ty = model.slider.transducer_m
-    h_t = (v[0] + v[1] * (L - tx) - v[2] * (ty - B / 2)
-           + float(model.slider.recess(np.array(tx), np.array(ty)))
-           - v[3] * (float(model.protrusion(np.array(tx), np.array(ty))) if model.protrusion else 0.0))
+    h_t = v[0] + _transducer_above_te(model, v)
     return Equilibrium(
         h_te_nm=v[0] / NM, pitch_urad=v[1] / URAD, roll_urad=v[2] / URAD, protrusion_nm=protrusion_nm,
         fh_transducer_nm=h_t / NM, min_spacing_nm=dmin / NM,
@@ -781,14 +807,16 @@ def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, inte
 
 def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
                       protrusion_nm: float = 0.0, profile="B", interface=None,
-                      start: Equilibrium | SolverState | None = None,
+                      start: Equilibrium | SolverState | AttitudeGuess | None = None,
                       settings: SolverSettings | None = None) -> Equilibrium:
     """Equilibrium flying attitude under the suspension load (spec §5).
 
     Newton on pressure and attitude together from ``start`` (a nearby
-    :class:`Equilibrium`, e.g. the previous point of a sweep: cheap) or from a cold
-    default start.  ``protrusion_nm`` is the peak TP* of the ``profile`` shape (``"B"``,
-    ``"I"``, ``"J"``, a width scale factor, or a unit-peak function (x_m, y_m) -> array).
+    :class:`Equilibrium`, e.g. the previous point of a sweep: cheap; or an
+    :class:`AttitudeGuess`, an attitude without its pressure field, such as a surrogate's
+    predicted state: the state nearest it, whichever branch) or from a cold default start.
+    ``protrusion_nm`` is the peak TP* of the ``profile`` shape (``"B"``, ``"I"``, ``"J"``, a
+    width scale factor, or a unit-peak function (x_m, y_m) -> array).
     ``interface`` (:class:`physics.InterfaceParams`) adds adhesion, contact and friction;
     without it the slider flies on air alone.  The result always comes back; check
     ``converged`` and ``message``.
@@ -828,7 +856,7 @@ def solve_equilibrium(slider, conditions=None, grid: GridSettings | None = None,
     return solve_case(keyword_case(slider, conditions, grid, profile, interface), protrusion_nm, start, settings)
 
 
-def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | SolverState | None = None,
+def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | SolverState | AttitudeGuess | None = None,
                settings: SolverSettings | None = None) -> Equilibrium:
     """:func:`solve_equilibrium` on a :class:`physics.Case`."""
     _check_profile_tp(protrusion_nm)
@@ -839,9 +867,16 @@ def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | Solv
     # on air alone a slider driven to the air-bearing floor has crashed: say so
     crash = AIR_FLOOR_M if interface_forces is None else None
     state = start.state if isinstance(start, Equilibrium) else start
-    if state is not None and not isinstance(state, SolverState):
-        raise TypeError(f"start must be an Equilibrium or a SolverState, got {type(start).__name__}")
-    if state is not None and state.shape == model.shape:
+    if state is not None and not isinstance(state, (SolverState, AttitudeGuess)):
+        raise TypeError(f"start must be an Equilibrium, a SolverState or an AttitudeGuess, got {type(start).__name__}")
+    if isinstance(state, AttitudeGuess):
+        v0 = np.array([0.0, state.pitch_urad * URAD, state.roll_urad * URAD, protrusion_nm * NM])
+        v0[0] = state.fh_transducer_nm * NM - _transducer_above_te(model, v0)
+        capped = replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
+        nr = newton(model, np.ones(model.n), v0, (0, 1, 2), conditions, capped, interface_forces,
+                    pressure_first=0.1, crash_spacing=crash)
+        _air_floor_verdict(model, conditions, nr, crash)
+    elif state is not None and state.shape == model.shape:
         p0, v0 = state.p.copy(), state.v.copy()
         predictor_factorizations = 0
         if v0[3] != protrusion_nm * NM:

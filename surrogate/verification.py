@@ -3,9 +3,11 @@ of instability, tracing only near them.
 
 :func:`verify` takes a trained :class:`~surrogate.predict.Surrogate` and designs, asks the
 surrogate for each design's onset and end (with their ensemble spread), and runs the
-solver only near them (:func:`physics.continuation.locate_boundaries`: a few warm-started
-solves carry the state to ``margin`` below the predicted onset / above the predicted end,
-then the fold and the end are solved for directly with the augmented systems of
+solver only near them (:func:`physics.continuation.locate_boundaries`: the stable states
+``margin`` below the predicted onset and above the predicted end are solved for from the
+surrogate's predicted attitudes there (:func:`start_attitudes`; where that gives no stable
+state of the branch, a few warm-started solves carry the state there from TP = 0 and from
+the jump past the onset), then the fold and the end are solved for directly with the augmented systems of
 :mod:`physics.folds`, to Newton's precision; where that is not accepted, pseudo-arclength
 continuation finds the stability change to ``ContinuationSettings.boundary_tol`` = 0.01 nm
 in TP).  Designs are verified along a nearest-neighbour path, each warm-started from the
@@ -63,17 +65,21 @@ class Verification:
 
 
 def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess: float | None = None,
-                  margin_nm: float = 1.0, warm: dict | None = None) -> dict:
+                  margin_nm: float = 1.0, warm: dict | None = None, starts: dict | None = None) -> dict:
     """Locate one design's boundaries near guesses (runs in a worker;
     :func:`physics.dataset.locate_design` with the guesses: from ``warm``, a verified
     neighbour's solver states, the augmented systems directly; else, or where that is not
-    accepted, :meth:`physics.case.Case.locate` near the guesses).  Returns {"onset": {...} |
+    accepted, :meth:`physics.case.Case.locate` near the guesses, from the attitudes
+    ``starts`` there if given: {"flying" | "contact": {"fh_transducer_nm", "pitch_urad",
+    "roll_urad"}}, the surrogate's predicted states at ``onset_guess - margin_nm`` and
+    ``end_guess + margin_nm``).  Returns {"onset": {...} |
     None, "end": {...} | None, "pieces": {name: {"tp_nm", "min_spacing_nm", "stable"}},
     "equilibria", "seconds", "messages", "failed", "states"}; an exception comes back as
     ``failed`` and a message."""
     import time
 
     from physics.dataset import DesignSpace, case_inputs, design_case, locate_design
+    from physics.equilibrium import AttitudeGuess
 
     space = DesignSpace(**space_dict)
     t0 = time.perf_counter()
@@ -82,8 +88,9 @@ def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess:
     found = {"points": [], "boundaries": [], "solves": 0, "states": None, "pieces": {}}
     try:
         case = design_case(space, design)
+        seeds = {k: AttitudeGuess(**v) for k, v in (starts or {}).items()}
         locate_design(case, tuple(space.parameters["tp_nm"]), {"design_id": 0, **case_inputs(case)}, warm, found,
-                      guesses=(onset_guess, end_guess, margin_nm))
+                      guesses=(onset_guess, end_guess, margin_nm, seeds))
     except Exception as exc:  # record the failure, don't lose the batch
         rec["failed"] = True
         rec["messages"].append(f"{type(exc).__name__}: {exc}")
@@ -175,12 +182,13 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    sd = np.nanmax(np.stack([pred["onset_tp_nm_std"], pred["end_tp_nm_std"], np.zeros(len(rows))]), 0)
+    margins = np.maximum(min_margin_nm, margin_sigma * sd)
+    starts = start_attitudes(model, rows, pred, margins, (tp_lo, tp_hi))
 
     jobs, results = [], {}
     for i, r in enumerate(rows):
-        on, en = float(pred["onset_tp_nm"][i]), float(pred["end_tp_nm"][i])
-        sd = np.nanmax([pred["onset_tp_nm_std"][i], pred["end_tp_nm_std"][i], 0.0])
-        margin = max(min_margin_nm, margin_sigma * float(sd))
+        on, en, margin = float(pred["onset_tp_nm"][i]), float(pred["end_tp_nm"][i]), float(margins[i])
         design = sp.complete({**fixed, **r, "design_id": i})  # with its table parameters (skew at its radius)
         key = _key(space, {**fixed, **r})
         cached = out / f"verify-{key}.json" if out is not None else None
@@ -188,7 +196,8 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
             results[i] = json.loads(cached.read_text(encoding="utf-8"))
             continue
         # no predicted onset in range: search the whole range (the solver decides)
-        jobs.append((space, design, on if math.isfinite(on) else tp_hi, en if math.isfinite(en) else tp_lo, margin))
+        jobs.append((space, design, on if math.isfinite(on) else tp_hi, en if math.isfinite(en) else tp_lo, margin,
+                     starts[i]))
 
     # each design warm-started from the nearest one verified so far (in the designs' own
     # span: coordinates scaled to the batch's range of each parameter)
@@ -216,7 +225,7 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
             for key, guess in (("onset", job[2]), ("end", job[3])):
                 if warm[key] is not None and not abs(warm[key].v[3] * 1e9 - guess) <= WARM_MAX_NM:
                     warm[key] = None
-        return (*job, warm)
+        return (*job[:5], warm, job[5])
 
     run_parallel(verify_design, jobs, store, executor, workers or min(len(jobs), os.cpu_count() or 1), progress,
                  desc="verify", total=len(rows), done=len(rows) - len(jobs), prepare=prepare)
@@ -256,6 +265,39 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
         row["pieces"] = rec.get("pieces", {})
         table.append(row)
     return Verification(table, _summary(table))
+
+
+ATTITUDE = ("fh_transducer_nm", "pitch_urad", "roll_urad")
+
+
+def start_attitudes(model, rows: list[dict], pred: dict, margins: np.ndarray, tp_range) -> list[dict]:
+    """Per design, the surrogate's predicted attitudes where :func:`verify` starts the solver:
+    {"flying": the stable flying state at TP = onset - margin, "contact": the stable contact
+    state (of highest s) at end + margin} (``pred``: the model's boundaries, ``margins`` per
+    design, both clipped to the TP range), each {"fh_transducer_nm", "pitch_urad",
+    "roll_urad"}; a state the surrogate does not predict there (or a model without the
+    attitude among its targets) is left out, and the solver carries its state there instead.
+    (From the predicted attitude one Newton solve, ~7 iterations, lands on the state; carried
+    from TP = 0 in 5 nm steps it takes a cold start and 3-7 solves.)"""
+    out = [{} for _ in rows]
+    if not rows or not all(t in getattr(model, "targets", ()) for t in ATTITUDE) or not hasattr(model, "predict"):
+        return out
+    lo, hi = tp_range
+    at = {"flying": np.clip(pred["onset_tp_nm"] - margins, lo, hi),
+          "contact": np.clip(pred["end_tp_nm"] + margins, lo, hi)}
+    designs = {c: np.array([r[c] for r in rows]) for c in model.design_parameters}
+    for name, branch in (("flying", 0), ("contact", 1)):
+        ok = np.isfinite(at[name])
+        if not ok.any():
+            continue
+        st = model.predict({c: v[ok] for c, v in designs.items()}, np.asarray(at[name][ok], float))
+        pick = (st["branch"] == branch) & st["stable"] & np.isfinite(st["fh_transducer_nm"])
+        for q, i in enumerate(np.flatnonzero(ok)):
+            slots = np.flatnonzero(pick[q])
+            if len(slots):
+                j = slots[0] if name == "flying" else slots[np.argmax(st["s"][q, slots])]
+                out[i][name] = {t: float(st[t][q, j]) for t in ATTITUDE}
+    return out
 
 
 def _summary(rows: list[dict]) -> dict:

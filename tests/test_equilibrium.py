@@ -89,8 +89,23 @@ def test_solver_state_is_a_read_only_warm_start(eq0):
     lower = st.moved(-2e-9)
     np.testing.assert_allclose(lower.v - st.v, [-2e-9, 0, 0, 0], rtol=1e-12, atol=1e-22)
     np.testing.assert_array_equal(lower.p, st.p)
-    with pytest.raises(TypeError, match="start must be an Equilibrium or a SolverState, got dict"):
+    with pytest.raises(TypeError, match="start must be an Equilibrium, a SolverState or an AttitudeGuess, got dict"):
         physics.solve_equilibrium(FEMTO, start={"h_te_nm": 10})
+
+
+def test_an_attitude_guess_lands_on_the_state_nearest_it(eq0):
+    """Reference: the cold start's equilibrium (eq0).  From its fh, pitch and roll off by 0.05
+    nm, 0.3 and 0.1 urad (a surrogate's prediction), with no pressure field, the solve lands
+    on the same state (to 1e-6 nm) within the cold start's budget; a guess that is not a
+    finite number is a ValueError naming the field."""
+    guess = physics.AttitudeGuess(eq0.fh_transducer_nm + 0.05, eq0.pitch_urad + 0.3, eq0.roll_urad + 0.1)
+    eq = physics.solve_equilibrium(FEMTO, start=guess)
+    assert eq.converged and eq.stable, eq.message
+    assert eq.fh_transducer_nm == pytest.approx(eq0.fh_transducer_nm, abs=1e-6)
+    assert eq.pitch_urad == pytest.approx(eq0.pitch_urad, abs=1e-4)
+    assert eq.factorizations <= 12
+    with pytest.raises(ValueError, match="AttitudeGuess.pitch_urad must be a finite number, got nan"):
+        physics.AttitudeGuess(10.0, float("nan"), 0.0)
 
 
 def test_a_case_solves_as_the_keyword_functions_do(eq0):

@@ -123,3 +123,53 @@ def test_solver_failure_is_flagged_not_reported_as_no_boundary(tmp_path):
     row = ver.rows[0]
     assert row["solver_failed"] and row["flagged"] and row["reason"].startswith("solver failed")
     assert "finds none" not in row["reason"] and not list(tmp_path.glob("verify-*.json"))
+
+
+class AttitudeFake(FakeSurrogate):
+    """FakeSurrogate that also predicts states: at a query TP, the dataset's stable flying
+    and stable contact states of the design (interpolated in TP along its traced branches),
+    their fh, pitch and roll off by ``att_error`` (nm, urad, urad): a surrogate's attitude."""
+
+    targets = ("tp_nm", "min_spacing_nm", "fh_transducer_nm", "pitch_urad", "roll_urad")
+
+    def __init__(self, ids, offsets, att_error=(0.05, 0.3, 0.1)):
+        super().__init__(ids, offsets)
+        self.ids, self.att_error = ids, att_error
+
+    def predict(self, designs, tp_nm):
+        q = len(tp_nm)
+        out = {"branch": np.tile([0, 1], (q, 1)), "stable": np.ones((q, 2), bool), "s": np.tile([0.2, 0.8], (q, 1))}
+        for t in ("fh_transducer_nm", "pitch_urad", "roll_urad"):
+            out[t] = np.full((q, 2), np.nan)
+        for k in range(q):
+            d = int(np.argmin([abs(r[0]["lube_nm"] - designs["lube_nm"][k])
+                               + abs(r[0]["steepness"] - designs["steepness"][k]) for r in self.refs]))
+            for slot, kinds in enumerate((["flying"], ["contact_down", "contact_up"])):
+                m = (PTS["design_id"] == self.ids[d]) & np.isin(PTS["branch_kind"], kinds) & (PTS["stable"] > 0.5)
+                o = np.argsort(PTS["tp_nm"][m])
+                for t, e in zip(("fh_transducer_nm", "pitch_urad", "roll_urad"), self.att_error):
+                    out[t][k, slot] = np.interp(tp_nm[k], PTS["tp_nm"][m][o], PTS[t][m][o]) + e
+        return out
+
+
+def test_verification_starts_from_the_surrogates_attitudes_at_a_fraction_of_the_carried_cost(verified):
+    """Reference: the same design (2) verified without attitudes (the module's fixture: its
+    state carried from TP = 0 in 5 nm steps and from the jump past the onset down the contact
+    branch).  Started instead from predicted attitudes off by 0.05 nm, 0.3 and 0.1 urad, the
+    solver lands on the same stable states near the guesses, solves the same fold and end for
+    (to 1e-6 nm), with a third fewer solves; an attitude far off (fh 20 nm high) falls back
+    to the carried state, with a message, and the same boundaries."""
+    ids, _, _, _, ver = verified
+    design = {k: np.array([reference(2)[0][k]]) for k in ("lube_nm", "steepness")}
+    seeded = verify(AttitudeFake([2], [0.0]), design, workers=1, progress=False)
+    far = verify(AttitudeFake([2], [0.0], att_error=(20.0, 0.0, 0.0)), design, workers=1, progress=False)
+    carried = ver.table()
+    for v in (seeded, far):
+        t = v.table()
+        assert t["onset_tp_nm"][0] == pytest.approx(carried["onset_tp_nm"][0], abs=1e-6)
+        assert t["end_tp_nm"][0] == pytest.approx(carried["end_tp_nm"][0], abs=1e-6)
+    msgs = " ".join(seeded.rows[0]["messages"])
+    assert "flying: started from the guessed attitude" in msgs and "contact: started from the guessed attitude" in msgs
+    assert seeded.table()["solver_equilibria"][0] <= 0.7 * carried["solver_equilibria"][0], (
+        seeded.table()["solver_equilibria"], carried["solver_equilibria"])
+    assert "gave no stable state of the branch" in " ".join(far.rows[0]["messages"])
