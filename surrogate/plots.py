@@ -24,9 +24,9 @@ def _runs(mask):
     return list(zip(np.r_[0, edges], np.r_[edges, len(mask)]))
 
 
-def plot_branch(ax, tp, ds, stable, color, label=None, lw=1.5):
+def plot_branch(ax, tp, ds, stable, color, label=None, lw=1.5, marker=None):
     """One branch: solid where stable, dashed where unstable (the legend entry on a stable
-    run, solid, where there is one)."""
+    run, solid, where there is one); ``marker`` marks its points."""
     tp, ds, stable = np.asarray(tp), np.asarray(ds), np.asarray(stable, bool)
     if not len(tp):
         return
@@ -34,7 +34,7 @@ def plot_branch(ax, tp, ds, stable, color, label=None, lw=1.5):
     labelled = next((r for r in runs if stable[r[0]]), runs[0])
     for a, b in runs:
         hi = min(b + 1, len(tp))  # overlap one point so the line is continuous
-        ax.plot(tp[a:hi], ds[a:hi], ls="-" if stable[a] else "--", color=color, lw=lw,
+        ax.plot(tp[a:hi], ds[a:hi], ls="-" if stable[a] else "--", color=color, lw=lw, marker=marker, ms=4,
                 label=label if (a, b) == labelled else None)
 
 
@@ -58,8 +58,9 @@ def design_curves(ax, curves: dict, bnd: dict, j: int, verified: dict | None = N
                 mew=2, label="predicted onset / end")
     if verified is not None:
         for k, pc in enumerate(verified.get("pieces", {}).values()):
-            plot_branch(ax, pc["tp_nm"], pc["min_spacing_nm"], pc["stable"], "k", lw=0.9,
-                        label="solver, traced near the prediction" if k == 0 else None)
+            # (marked: started from the surrogate's attitudes, a piece may be two states long)
+            plot_branch(ax, pc["tp_nm"], pc["min_spacing_nm"], pc["stable"], "k", lw=0.9, marker="o",
+                        label="solver, near the prediction" if k == 0 else None)
         ax.plot([verified["onset_tp_nm"], verified["end_tp_nm"]],
                 [verified["onset_min_spacing_nm"], verified["end_min_spacing_nm"]], "*", color="gold", mec="k",
                 ms=14, label="verified onset / end")
