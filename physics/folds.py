@@ -12,8 +12,14 @@ and sensitivities of one sparse factorization per iteration, in the solver's sca
 (1 = 10 nm), and the derivative of S_qq phi along each of the four free directions (q, TP),
 with the pressure moving along its sensitivity, as a finite difference of the Jacobians
 (one residual/Jacobian evaluation per direction, no factorization: the perturbed Schur
-complement reuses the point's own LU to first order).  A step is the pressure and
-attitude moved together (dp = dp0 + Z dz), shortened by the Newton solver's step limit.
+complement reuses the point's own LU to first order), and once more along dp0 itself: the
+sigma equation of a step is then sigma + (its change as the pressure takes dp0) + grad .
+dz = 0, Newton's for the whole (p, q, TP) (without that term the step from a pressure the
+previous step left unconverged was not Newton's, and the iteration went in pairs of steps,
+one of them barely shrinking: femto-small's branch point from 0.5 nm above it 8 -> 5
+iterations, 4e-3, 3.4e-3, 3.6e-5, 1.6e-5, ... -> 6.9e-3, 3.5e-5, 7e-9).  A step is the
+pressure and attitude moved together (dp = dp0 + Z dz), shortened by the Newton solver's
+step limit.
 
 The trust region with rejection (:class:`~physics.singular.FoldSettings`) makes starts 1-2
 nm below the fold converge, on femto-public and on the same slider with a 5 degree skew
@@ -293,14 +299,25 @@ class _SliderLinearization:
         self._base = None  # (phi, S_qq phi at the point) for dSqq_phi
 
     def dSqq_phi(self, phi, k):
+        vk = self.v.copy()
+        vk[k] += self.problem.eps * self.problem.scale[k]
+        return self._directional(phi, self.p + self.problem.eps * self.Zv[:, k], vk)
+
+    def dSqq_phi_hidden(self, phi):
+        """The first-order change of S_qq phi when the pressure takes its correction dp0 at
+        fixed v (so the sigma equation of a step from an unconverged pressure is Newton's:
+        without it the augmented Newton converged in pairs of steps, one of them barely
+        shrinking, wherever the previous step left a pressure residual)."""
+        return self._directional(phi, self.p + self.problem.eps * self.dp0, self.v)
+
+    def _directional(self, phi, pk, vk):
+        """(S_qq phi at (pk, vk) - S_qq phi here) / eps, the pressure solve's Jacobian
+        here corrected to first order."""
         problem, model, scale, eps = self.problem, self.problem.model, self.problem.scale, self.problem.eps
         ev, bal, lu = self.ev, self.bal, self.lu
         if self._base is None or self._base[0] is not phi:
             u0 = lu.solve((ev.R_v[:, :3] * scale[:3]) @ phi)
             self._base = (phi, (bal.G_v[:, :3] * scale[:3]) @ phi - bal.G_P @ u0)
-        vk = self.v.copy()
-        vk[k] += eps * scale[k]
-        pk = self.p + eps * self.Zv[:, k]
         evk = model.evaluate(pk, vk)
         balk = force_balance(model, evk, pk, vk, problem.conditions, problem.forces)
         u = lu.solve((evk.R_v[:, :3] * scale[:3]) @ phi)

@@ -79,7 +79,11 @@ class FoldSettings:
 class Linearization(Protocol):
     """A problem linearized at a state z = (q, t): the residual ``g`` (n,) and its
     Jacobian ``S`` = dg/dz (n, n + 1; the Newton step solves S dz = -g), and the
-    derivative of g_q phi along the unknown z_k."""
+    derivative of g_q phi along the unknown z_k.  Optional: ``dSqq_phi_hidden(phi)``, for a
+    problem with unknowns of its own that its step corrects besides z (the slider's
+    pressure, by dp0): the first-order change of g_q phi under that correction, which
+    enters the sigma equation (without it a step from an unconverged hidden state is not
+    Newton's)."""
 
     g: np.ndarray
     S: np.ndarray
@@ -164,7 +168,7 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
         dz = np.zeros(n + 1)
         try:
             A = np.vstack([S[np.ix_(rows, free)], grad[free]])
-            dz[free] = np.linalg.solve(A, np.append(-lin.g[rows], -sigma))
+            dz[free] = np.linalg.solve(A, np.append(-lin.g[rows], -_sigma_newton(lin, sigma, phi, psi)))
         except np.linalg.LinAlgError:
             message = f"singular augmented system (a degenerate {kind}, e.g. a cusp)"
             break
@@ -228,6 +232,14 @@ def _bordered(lin, n: int, mode: int | None, bc=None):
     unit = np.eye(n + 1)[n]
     sol = np.linalg.solve(M, unit)
     return sol[n], sol[:n], np.linalg.solve(M.T, unit)[:n], (b, c)
+
+
+def _sigma_newton(lin, sigma: float, phi, psi) -> float:
+    """sigma with its first-order change as the problem's own hidden unknowns take the
+    correction its step gives them (the slider's pressure: ``dSqq_phi_hidden``; a problem
+    without such unknowns: sigma itself), the sigma equation's residual for Newton."""
+    hidden = getattr(lin, "dSqq_phi_hidden", None)
+    return float(sigma - psi @ hidden(phi)) if hidden is not None else float(sigma)
 
 
 def _sigma_grad(lin, phi, psi, free, n: int) -> np.ndarray:
@@ -314,14 +326,15 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
         lin = prob.linearize(st)
         sigma, phi, psi, bc = _bordered(lin, n, mode)
         grad = _sigma_grad(lin, phi, psi, free, n)
-        F = np.append(lin.g[rows], sigma)
+        F = np.append(lin.g[rows], _sigma_newton(lin, sigma, phi, psi))
         J = np.zeros((len(rows) + 1, len(free) + 1))
         J[:-1, :-1] = lin.S[np.ix_(rows, free)]
         J[-1, :-1] = grad[free]
         prob_h = problem_at(mu + h * mu_scale)
         lin_h = prob_h.linearize_shifted(st, lin, h) if hasattr(prob_h, "linearize_shifted") else prob_h.linearize(st)
         curve.linearizations += 2
-        J[:, -1] = (np.append(lin_h.g[rows], _bordered(lin_h, n, mode, bc)[0]) - F) / h
+        sigma_h, phi_h, psi_h, _ = _bordered(lin_h, n, mode, bc)
+        J[:, -1] = (np.append(lin_h.g[rows], _sigma_newton(lin_h, sigma_h, phi_h, psi_h)) - F) / h
         return prob, lin, lin_h, F, J
 
     def move(at, st, mu, dw):

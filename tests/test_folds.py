@@ -98,10 +98,13 @@ def test_the_end_solved_for_is_the_continuations_end(end):
     assert r.equilibrium.roll_urad == 0.0
     eig = np.sort(np.abs(r.equilibrium.eigenvalues.real))
     assert eig[0] < 1e-6 * eig[1]  # singular stiffness
-    assert r.factorizations <= 12
+    # Newton's quadratic tail: 3 steps from the first below 1e-3 (1.5e-5, 1.3e-9, 4.7e-11);
+    # before sigma's change with the pressure correction entered the step (physics.folds),
+    # 5 (7.3e-4, 2.9e-5, 1.6e-7, 2.5e-10, 1.4e-14) and 9 factorizations in all
+    assert r.factorizations <= 8
     steps = [h[2] for h in r.history]
     first_small = next(i for i, s in enumerate(steps) if s < 1e-3)
-    assert len(steps) - first_small <= 5
+    assert len(steps) - first_small <= 3
 
 
 def test_symmetry_is_detected_and_decides_the_kind(end):
