@@ -7,40 +7,24 @@ d* error and the prediction speed against the flying branch's node count (issue 
 ``predict`` brackets each root on a grid in s and interpolates the state linearly between
 the nodes.  Where d* is the minimum over the slider's surface (``Surrogate.geometry``) it has
 corners on the stable flying branch that a coarse grid cuts off; this prints, per node count,
-the mean and maximum d* error of the held-out solver stable states where the predicted branch
-is the solver's (as ``surrogate.training.evaluate`` scores them, ``stable_state_*_same_branch``)
-and the predictions per second (``surrogate.training.speed``, 2 threads, one repeat), from which
+the mean and maximum d* error of the held-out stable states where the predicted branch is
+the solver's, at the solver's states and at evenly spaced TPs (``surrogate.training.evaluate``'s
+own ``stable_state_*`` scores, with the grid set by node count), and the predictions per
+second (``surrogate.training.speed``, 2 threads, one repeat), from which
 ``surrogate.predict.N_GRID_GEOMETRY`` was chosen.  Needs a trained model (``python train.py
---config configs/six.yaml --out runs/six``); no solver; about 2 minutes per node count on femto-six.
+--config configs/six.yaml --out runs/six``); no solver; about 2 minutes per node count on
+femto-six.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import warnings
 
-import numpy as np
 import torch
 
-from surrogate import training
+from surrogate import predict, training
 from surrogate.predict import Surrogate
-
-
-def stable_state_errors(sur: Surrogate, dm, n_grid) -> tuple[float, float, int]:
-    """(mean, max, the design at the max) of the held-out stable states' d* error where the
-    branch is right, with ``n_grid`` nodes (as training's _stable_state_errors selects them)."""
-    cols, lm, m = dm.columns, dm.landmark_columns, dm.masks["test"]
-    onset = dict(zip(lm["design_id"].tolist(), lm["onset_tp_nm"].tolist()))
-    on = np.array([onset.get(int(i), np.nan) for i in cols["design_id"][m]])
-    on = np.where(np.isfinite(on), on, np.inf)
-    tp, contact = cols["tp_nm"][m], cols["branch_contact"][m] > 0.5
-    sel = cols["stable"][m].astype(bool) & (tp >= 0) & np.where(contact, tp > on, tp < on)
-    st = sur.stable_state({c: cols[c][m][sel] for c in sur.design_parameters}, tp[sel], n_grid=n_grid)
-    err = np.abs(st["min_spacing_nm"] - cols["min_spacing_nm"][m][sel])
-    same = st["branch"] == contact[sel].astype(int)
-    i = np.flatnonzero(same)[np.argmax(err[same])]
-    return float(err[same].mean()), float(err[i]), int(cols["design_id"][m][sel][i])
 
 
 def main(argv=None) -> None:
@@ -55,21 +39,25 @@ def main(argv=None) -> None:
     dm = training.cli_main(["--config", a.config], run=False).datamodule
     dm.setup()
     sur = Surrogate.load(a.model)
-    print(f"{a.model}: d* from the {'surface' if sur.geometry is not None else 'network'}; "
-          f"held-out stable states, right branch")
-    print(f"{'flying nodes':>12} {'mean (nm)':>10} {'max (nm)':>9} {'at design':>9} {'sweeps/s':>9} {'1 TP/s':>7}")
-    plain = Surrogate.predict
+    geometric = sur.geometry is not None
+    name = "N_GRID_GEOMETRY" if geometric else "N_GRID"
+    print(f"{a.model}: d* from the {'surface' if geometric else 'network'} ({name}); held-out stable states "
+          f"on the right branch, at the solver's states and at evenly spaced TPs")
+    print(f"{'flying nodes':>12} {'mean (nm)':>10} {'max (nm)':>9} {'even: mean':>10} {'max':>7} {'sweeps/s':>9} "
+          f"{'1 TP/s':>7}")
+    default = getattr(predict, name)
     try:
         for n in map(int, a.nodes.split(",")):
-            grid = (n, a.contact)
-            mean, worst, at = stable_state_errors(sur, dm, grid)
-            Surrogate.predict = functools.partialmethod(plain, n_grid=grid)  # (speed() calls predict)
+            setattr(predict, name, (n, a.contact))  # (predict and stable_state read it at each call)
+            e = training._stable_state_errors(sur, dm, dm.masks["test"])
             sp = training.speed(sur, repeats=1)
-            Surrogate.predict = plain
-            print(f"{n:>12} {mean:>10.5f} {worst:>9.4f} {at:>9} {sp['sweep_predictions_per_s']:>9.3g} "
-                  f"{sp['unique_design_predictions_per_s']:>7.3g}")
+            print(f"{n:>12} {e['stable_state_mae_min_spacing_nm_same_branch']:>10.5f} "
+                  f"{e['stable_state_max_abs_error_min_spacing_nm_same_branch']:>9.4f} "
+                  f"{e['stable_state_uniform_tp_mae_min_spacing_nm']:>10.5f} "
+                  f"{e['stable_state_uniform_tp_max_abs_error_min_spacing_nm_same_branch']:>7.4f} "
+                  f"{sp['sweep_predictions_per_s']:>9.3g} {sp['unique_design_predictions_per_s']:>7.3g}")
     finally:
-        Surrogate.predict = plain
+        setattr(predict, name, default)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from .equilibrium import (
     sensitivity,
     solve_case,
 )
+from .singular import FoldSettings
 
 __all__ = ["Boundary", "Branch", "BranchSet", "ContinuationSettings", "LocalBoundaries", "Status",
            "first_loss", "jump_case", "jump_to_contact", "locate_boundaries", "locate_case", "sweep_case",
@@ -351,7 +352,7 @@ CONTACT_CHAIN_STEP_NM = 2.5
 # first step than FoldSettings' default cap (0.1 = 1 nm instead of 0.2 nm): 6-8 iterations
 # instead of 9-17 on femto-small's designs 0, 5, 10 (the same folds to 1e-12 nm); the end's
 # default cap is kept (its branch point takes 8-9 either way)
-NEAR_FOLD = dict(radius=0.1)
+NEAR_FOLD = FoldSettings(radius=0.1)
 
 
 def locate_boundaries(slider, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0),
@@ -428,12 +429,11 @@ def locate_case(case: Case, onset_guess: float, end_guess: float | None = None, 
 
     def direct(name, eq, visited, lo, hi, on_branch):
         """The singular point from eq by the augmented system, or None (continuation next)."""
-        from .folds import FoldSettings, locate_end, locate_fold
+        from .folds import locate_end, locate_fold
 
         # (the end's start is on the contact branch, chained from the jump: on an asymmetric
         # slider the branch may be walked to its sharp fold where the fold system alone fails)
-        r = (locate_fold(case, eq, FoldSettings(**NEAR_FOLD)) if name == "flying"
-             else locate_end(case, eq, approach="fallback"))
+        r = locate_fold(case, eq, NEAR_FOLD) if name == "flying" else locate_end(case, eq, approach="fallback")
         out.equilibria += r.solves
         out.augmented_iterations += r.iterations
         tol = settings.boundary_tol

@@ -709,17 +709,29 @@ def _on_flying_branch(model, nr: NewtonResult, interface_forces) -> bool:
     return interface_forces is None or (_stiffness(model, nr)[4] and interface_forces.min_spacing(nr.v) > 0)
 
 
+def _equilibrium_newton(model: ReynoldsModel, p0, v0, conditions, settings: SolverSettings, interface_forces,
+                        crash: float | None, pressure_first: float | None = None) -> NewtonResult:
+    """Newton on the equilibrium (pressure and attitude) from (p0, v0), with the air floor's
+    verdict (:func:`_air_floor_verdict`): every solve of :func:`solve_case` is one."""
+    nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, interface_forces, pressure_first=pressure_first,
+                crash_spacing=crash)
+    return _air_floor_verdict(model, conditions, nr, crash)
+
+
+def _capped(settings: SolverSettings) -> SolverSettings:
+    """``settings`` with at most :data:`_COLD_MAX_ITER` iterations (a start from an attitude)."""
+    return replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
+
+
 def _cold_solve(model: ReynoldsModel, conditions, settings: SolverSettings, interface_forces, tp_m: float,
                 crash: float | None) -> NewtonResult:
     """The cold start of :func:`solve_equilibrium` at TP = ``tp_m`` (m): the NewtonResult to
     report, its iterations and factorizations summed over every attempt."""
     cost = [0, 0]
-    capped = replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
+    capped = _capped(settings)
 
     def run(p0, v0, s, pressure_first=None):
-        nr = newton(model, p0, v0, (0, 1, 2), conditions, s, interface_forces, pressure_first=pressure_first,
-                    crash_spacing=crash)
-        _air_floor_verdict(model, conditions, nr, crash)
+        nr = _equilibrium_newton(model, p0, v0, conditions, s, interface_forces, crash, pressure_first)
         cost[0] += nr.iterations
         cost[1] += nr.factorizations
         return nr
@@ -872,10 +884,8 @@ def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | Solv
     if isinstance(state, AttitudeGuess):
         v0 = np.array([0.0, state.pitch_urad * URAD, state.roll_urad * URAD, protrusion_nm * NM])
         v0[0] = state.fh_transducer_nm * NM - _transducer_above_te(model, v0)
-        capped = replace(settings, max_iter=min(settings.max_iter, _COLD_MAX_ITER))
-        nr = newton(model, np.ones(model.n), v0, (0, 1, 2), conditions, capped, interface_forces,
-                    pressure_first=0.1, crash_spacing=crash)
-        _air_floor_verdict(model, conditions, nr, crash)
+        nr = _equilibrium_newton(model, np.ones(model.n), v0, conditions, _capped(settings), interface_forces,
+                                 crash, pressure_first=0.1)  # (as a cold start's direct solve: _cold_solve)
     elif state is not None and state.shape == model.shape:
         p0, v0 = state.p.copy(), state.v.copy()
         predictor_factorizations = 0
@@ -884,9 +894,8 @@ def solve_case(case: Case, protrusion_nm: float = 0.0, start: Equilibrium | Solv
             # branch it started from instead of letting Newton fall onto a neighbour
             p0, v0 = _tangent_predict(model, p0, v0, protrusion_nm * NM, conditions, interface_forces)
             predictor_factorizations = 1
-        nr = newton(model, p0, v0, (0, 1, 2), conditions, settings, interface_forces, crash_spacing=crash)
+        nr = _equilibrium_newton(model, p0, v0, conditions, settings, interface_forces, crash)
         nr.factorizations += predictor_factorizations
-        _air_floor_verdict(model, conditions, nr, crash)
     else:
         nr = _cold_solve(model, conditions, settings, interface_forces, protrusion_nm * NM, crash)
     return build_equilibrium(model, conditions, nr, protrusion_nm, interface_forces)

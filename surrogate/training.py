@@ -586,13 +586,10 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     # the same over the states farther from both of their design's boundaries than the traces
     # locate a boundary (SOLVER_TOL_NM: they bisect each change of stability to within it; the states they
     # leave on both sides of one are nearer, a toss-up for a boundary predicted that far off)
-    lm = dm.landmark_columns
-    row = {int(d): i for i, d in enumerate(lm["design_id"])}
-    idx = np.array([row.get(int(d), -1) for d in cols["design_id"][m][q]])
-    near = np.zeros(len(idx), bool)
+    tp_q, ids_q = cols["tp_nm"][m][q], cols["design_id"][m][q]
+    near = np.zeros(len(tp_q), bool)
     for c in ("onset_tp_nm", "end_tp_nm"):
-        b = np.where(idx >= 0, np.asarray(lm[c], float)[idx], np.nan)
-        near |= np.abs(cols["tp_nm"][m][q] - b) <= SOLVER_TOL_NM
+        near |= np.abs(tp_q - _landmark_of(dm.landmark_columns, c, ids_q)) <= SOLVER_TOL_NM
     far = found & ~near
     res["inverted_stability_accuracy_beyond_boundary_tol"] = float(right[far].mean()) if far.any() else math.nan
     res["inverted_points_within_boundary_tol"] = int((found & near).sum())
@@ -602,6 +599,13 @@ def evaluate(sur: Surrogate, dm: EquilibriumDataModule, split: str = "test") -> 
     if dm.boundary_splits is not None and len(dm.boundary_splits[split]):
         out["boundary_data"] = boundary_data_errors(sur, dm, split)
     return out
+
+
+def _landmark_of(lm: dict, name: str, ids) -> np.ndarray:
+    """The landmark ``name`` of each design of ``ids`` from the landmark table ``lm`` (NaN
+    where the table has none for it)."""
+    value = dict(zip(lm["design_id"].tolist(), np.asarray(lm[name], float).tolist()))
+    return np.array([value.get(int(i), np.nan) for i in ids], float)
 
 
 def _inverted_states(sur: Surrogate, cols: dict, rows: np.ndarray):
@@ -627,9 +631,8 @@ def _stable_state_errors(sur: Surrogate, dm: EquilibriumDataModule, m: np.ndarra
     (``..._same_branch``), and how far from the design's onset in TP the farthest point
     on the other branch lies (``stable_state_other_branch_max_tp_from_onset_nm``: an onset
     predicted that far off puts the state between the two on the other branch)."""
-    cols, lm = dm.columns, dm.landmark_columns
-    onset = dict(zip(lm["design_id"].tolist(), lm["onset_tp_nm"].tolist()))
-    on = np.array([onset.get(int(i), np.nan) for i in cols["design_id"][m]])
+    cols = dm.columns
+    on = _landmark_of(dm.landmark_columns, "onset_tp_nm", cols["design_id"][m])
     on = np.where(np.isfinite(on), on, np.inf)  # no onset in the range: flying throughout
     tp, contact = cols["tp_nm"][m], cols["branch_contact"][m] > 0.5
     sel = cols["stable"][m].astype(bool) & (tp >= 0) & np.where(contact, tp > on, tp < on)
