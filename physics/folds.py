@@ -9,17 +9,19 @@ itself with the minimally augmented system of :mod:`physics.singular` (Newton on
 TP) with sigma of the bordered S_qq), through this module's :class:`SliderProblem`: the
 reduced residual G + G_P dp0 and Jacobian [S_qq, S_tp] with the pressure correction dp0
 and sensitivities of one sparse factorization per iteration, in the solver's scaled units
-(1 = 10 nm), and the derivative of S_qq phi along each of the four free directions (q, TP),
-with the pressure moving along its sensitivity, as a finite difference of the Jacobians
-(one residual/Jacobian evaluation per direction, no factorization: the perturbed Schur
-complement reuses the point's own LU to first order), and once more along dp0 itself: the
-sigma equation of a step is then sigma + (its change as the pressure takes dp0) + grad .
-dz = 0, Newton's for the whole (p, q, TP) (without that term the step from a pressure the
-previous step left unconverged was not Newton's, and the iteration went in pairs of steps,
-one of them barely shrinking: femto-small's branch point from 0.5 nm above it 8 -> 5
-iterations, 4e-3, 3.4e-3, 3.6e-5, 1.6e-5, ... -> 6.9e-3, 3.5e-5, 7e-9).  A step is the
-pressure and attitude moved together (dp = dp0 + Z dz), shortened by the Newton solver's
-step limit.
+(1 = 10 nm), and sigma's gradient -psi^T d(S_qq) phi along each of the four free
+directions (q, TP), with the pressure moving along its sensitivity, and along dp0 itself:
+the sigma equation of a step is then sigma + (its change as the pressure takes dp0) +
+grad . dz = 0, Newton's for the whole (p, q, TP) (without that term the step from a
+pressure the previous step left unconverged was not Newton's, and the iteration went in
+pairs of steps, one of them barely shrinking: femto-small's branch point from 0.5 nm above
+it 8 -> 5 iterations, 4e-3, 3.4e-3, 3.6e-5, 1.6e-5, ... -> 6.9e-3, 3.5e-5, 7e-9).  All five
+come from one residual/Jacobian evaluation, no factorization (the adjoint form,
+``psi_dSqq_phi``: the full system's Jacobian differenced along phi's pressure-completed
+null vector, contracted with psi's adjoint-completed one; one evaluation per direction
+before, 0.08 -> 0.035 s per iteration on femto-small's grid, the same iterates to 1e-8 nm).
+A step is the pressure and attitude moved together (dp = dp0 + Z dz), shortened by the
+Newton solver's step limit.
 
 The trust region with rejection (:class:`~physics.singular.FoldSettings`) makes starts 1-2
 nm below the fold converge, on femto-public and on the same slider with a 5 degree skew
@@ -297,6 +299,39 @@ class _SliderLinearization:
         self.dp0 = lu.solve(-ev.R)  # the pressure correction
         self.g = bal.G + bal.G_P @ self.dp0
         self._base = None  # (phi, S_qq phi at the point) for dSqq_phi
+        self._adjoint = None  # (phi, psi, result) of psi_dSqq_phi
+
+    def psi_dSqq_phi(self, phi, psi):
+        """(psi^T d(S_qq phi)/dz_k for the four z_k, psi^T of the change of S_qq phi as the
+        pressure takes dp0), from one residual/Jacobian evaluation: the adjoint form of the
+        directional derivatives :meth:`dSqq_phi` and :meth:`dSqq_phi_hidden`.
+
+        With the pressure eliminated, psi^T S_qq phi = Psi^T F_x Phi for the full system
+        F = (R, G) in x = (p, v): Phi = (-R_P^-1 R_q phi, phi) (phi's pressure response) and
+        Psi = (-R_P^-T G_P^T psi, psi) (psi's adjoint pressure), so its derivative along any
+        dx is Psi^T F_xx[dx, Phi] = Psi^T F_xx[Phi, dx] (second derivatives commute): the
+        row Psi^T (F_x(x + eps Phi) - F_x(x)) / eps, one Jacobian difference along Phi, gives
+        it along every direction at once (a step's dz_k with the pressure along Z_k, and
+        dp0).  Requires the model's Jacobian to be the derivative of its residual (the
+        equilibrium Newton converges quadratically on it; tests/test_folds.py compares the
+        two forms)."""
+        if self._adjoint is not None and self._adjoint[0] is phi and self._adjoint[1] is psi:
+            return self._adjoint[2]
+        problem, model, scale, eps = self.problem, self.problem.model, self.problem.scale, self.problem.eps
+        ev, bal, lu = self.ev, self.bal, self.lu
+        phi_v = scale[:3] * phi
+        phi_p = -lu.solve(ev.R_v[:, :3] @ phi_v)
+        psi_p = -lu.solve(bal.G_P.T @ psi, trans="T")
+        vk = self.v.copy()
+        vk[:3] += eps * phi_v
+        pk = self.p + eps * phi_p
+        evk = model.evaluate(pk, vk)
+        balk = force_balance(model, evk, pk, vk, problem.conditions, problem.forces)
+        d_p = (evk.R_P.T @ psi_p - ev.R_P.T @ psi_p + (balk.G_P - bal.G_P).T @ psi) / eps
+        d_v = ((evk.R_v - ev.R_v).T @ psi_p + (balk.G_v - bal.G_v).T @ psi) / eps
+        out = (d_p @ self.Zv + d_v * scale, float(d_p @ self.dp0))
+        self._adjoint = (phi, psi, out)
+        return out
 
     def dSqq_phi(self, phi, k):
         vk = self.v.copy()

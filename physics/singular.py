@@ -83,7 +83,9 @@ class Linearization(Protocol):
     problem with unknowns of its own that its step corrects besides z (the slider's
     pressure, by dp0): the first-order change of g_q phi under that correction, which
     enters the sigma equation (without it a step from an unconverged hidden state is not
-    Newton's)."""
+    Newton's).  Optional: ``psi_dSqq_phi(phi, psi)``, (psi^T d(g_q phi)/dz_k for every k,
+    psi^T of the hidden change) at once, which then replaces both (the slider's adjoint
+    form: one evaluation instead of one per direction)."""
 
     g: np.ndarray
     S: np.ndarray
@@ -238,6 +240,8 @@ def _sigma_newton(lin, sigma: float, phi, psi) -> float:
     """sigma with its first-order change as the problem's own hidden unknowns take the
     correction its step gives them (the slider's pressure: ``dSqq_phi_hidden``; a problem
     without such unknowns: sigma itself), the sigma equation's residual for Newton."""
+    if hasattr(lin, "psi_dSqq_phi"):
+        return float(sigma - lin.psi_dSqq_phi(phi, psi)[1])
     hidden = getattr(lin, "dSqq_phi_hidden", None)
     return float(sigma - psi @ hidden(phi)) if hidden is not None else float(sigma)
 
@@ -245,6 +249,9 @@ def _sigma_newton(lin, sigma: float, phi, psi) -> float:
 def _sigma_grad(lin, phi, psi, free, n: int) -> np.ndarray:
     """d sigma / dz_k = -psi^T (d g_q / dz_k) phi for the ``free`` k (0 elsewhere)."""
     grad = np.zeros(n + 1)
+    if hasattr(lin, "psi_dSqq_phi"):
+        grad[free] = -lin.psi_dSqq_phi(phi, psi)[0][free]
+        return grad
     for k in free:
         grad[k] = -psi @ lin.dSqq_phi(phi, int(k))
     return grad

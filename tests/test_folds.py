@@ -222,3 +222,26 @@ def test_a_boundaries_design_walks_to_the_end_its_neighbour_does_not_reach(skewe
     assert "walked from the jump" in row["message"], row["message"]
     assert abs(row["tp_nm"] - end.tp_nm) < physics.ContinuationSettings().boundary_tol
     assert rec["states"]["end"] is not None
+
+
+def test_sigmas_gradient_in_adjoint_form_is_the_directional_one(skewed):
+    """The augmented Newton takes sigma's gradient from one Jacobian difference along phi's
+    full-space null-vector approximation (SliderLinearization.psi_dSqq_phi: psi^T d(S_qq
+    phi) in every direction at once, by the symmetry of second derivatives); reference: the
+    directional differences of S_qq phi, one residual/Jacobian evaluation per direction
+    (dSqq_phi, dSqq_phi_hidden). On the skewed slider (no zero roll component) near its
+    onset, off the branch (an unconverged pressure: dp0 != 0): they agree only if the
+    model's Jacobian is the derivative of its residual."""
+    from physics.folds import SliderProblem
+    from physics.singular import _bordered
+
+    case, bd = skewed
+    st = bd.point.state
+    v = st.v * np.array([1.0 + 2e-3, 1.0 - 3e-3, 1.0 + 5e-3, 1.0])  # off the equilibrium
+    lin = SliderProblem(case, 1e-6).linearize((st.p.copy(), v))
+    assert np.abs(lin.dp0).max() > 1e-3 * np.abs(st.p).max()
+    _, phi, psi, _ = _bordered(lin, 3, None)
+    d, hidden = lin.psi_dSqq_phi(phi, psi)
+    ref = np.array([psi @ lin.dSqq_phi(phi, k) for k in range(4)])
+    assert np.allclose(d, ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max()), (d, ref)
+    assert hidden == pytest.approx(psi @ lin.dSqq_phi_hidden(phi), rel=1e-3, abs=1e-5 * np.abs(ref).max())
