@@ -527,6 +527,13 @@ def _trace_rows(case, tp_range, base, rec) -> None:
 # 6 iterations instead of 14 from a neighbour 1.5 nm off in TP), and converges in 5-9; one
 # that has not by 20 is too far
 WARM_FOLD = FoldSettings(max_iter=20, radius=0.1)
+# the end from the neighbours': a skewed design's sharp fold from 0.3-3 nm off crawls under
+# the trust region (its full step flat for all 20 iterations) and is walked to from the jump
+# after all; one whose full step has not halved in 6 iterations is given up then (on
+# femto-six's first 64 designs, each end from the designs before it on the path: 1,131 ->
+# 846 solves and 10 % of the seconds for the 60 ends; 2 of the 28 slow ones, converging in
+# 14 and 18, walked instead)
+WARM_END = dataclasses.replace(WARM_FOLD, stall_iter=6)
 
 
 def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, guesses=None) -> None:
@@ -541,7 +548,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     the end by :func:`physics.folds.locate_end`; a fold is accepted on the flying branch
     (d* > 0) inside the TP range, an end in solid contact (:func:`physics.continuation.below_onset`,
     as :func:`physics.locate_boundaries` asks) between the range's start and the onset,
-    each with the settings :data:`WARM_FOLD`.  Where the neighbours' ends roll both ways
+    each with the settings :data:`WARM_FOLD` (the end :data:`WARM_END`).  Where the neighbours' ends roll both ways
     (:func:`warm_start`'s ``end_mirror``), the jump past the onset says which way this
     design's contact branch rolls: the end is solved for from the fit on that side, and
     accepted only if it rolls that way too (not the fold of the mirror-image sibling).  An onset not accepted is
@@ -569,8 +576,8 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     tol = 1e-6
     start = onset = end = None  # (equilibrium or boundary, how it was found)
 
-    def direct(fn, state, ok):
-        r = fn(case, state, WARM_FOLD)
+    def direct(fn, state, ok, settings=WARM_FOLD):
+        r = fn(case, state, settings)
         rec["solves"] += r.solves
         if r.converged and ok(r.equilibrium):
             return r
@@ -606,7 +613,7 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
             if np.sign(st.v[2]) != side:
                 st, which = warm["end_mirror"], " (from the neighbours whose end rolls as its jump does)"
         r = direct(locate_end, st, lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
-                   and below_onset(e, d_on) and (side is None or np.sign(e.roll_urad) == side))
+                   and below_onset(e, d_on) and (side is None or np.sign(e.roll_urad) == side), WARM_END)
         if r is not None:
             end = (r.boundary(0),
                    f"{r.kind} solved for directly from design {src}'s neighbourhood{which} in {r.effort}")

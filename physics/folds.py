@@ -334,6 +334,9 @@ class _SliderLinearization:
         return out
 
     def dSqq_phi(self, phi, k):
+        """d(S_qq phi)/dz_k by a difference along z_k, the pressure along Z_k: the
+        directional form (one evaluation per direction; the augmented Newton takes
+        :meth:`psi_dSqq_phi`, tested against this)."""
         vk = self.v.copy()
         vk[k] += self.problem.eps * self.problem.scale[k]
         return self._directional(phi, self.p + self.problem.eps * self.Zv[:, k], vk)

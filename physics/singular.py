@@ -59,7 +59,11 @@ class FoldSettings:
     iterations, which a rejection or a shrinking cap would take for divergence.  Tuned on
     femto-public (folds and branch point) and on it with a 5 degree skew (folds).
     ``fd_step`` is the finite-difference step of a problem's Jacobian derivatives (the
-    slider's; a problem with exact derivatives ignores it)."""
+    slider's; a problem with exact derivatives ignores it).  ``stall_iter`` (None: off):
+    give up after that many iterations when no full Newton step has yet come out below
+    half the first (the iteration crawls under its trust region: the start is outside the
+    point's basin, e.g. a neighbour's sharp fold; a caller with another way to the point
+    saves the rest of ``max_iter``)."""
 
     tol: float = 1e-10
     max_iter: int = 30
@@ -68,12 +72,16 @@ class FoldSettings:
     max_radius: float = 0.2
     branch_radius: float = 0.05
     branch_max_radius: float = 0.4
+    stall_iter: int | None = None
 
     def __post_init__(self):
         check_positive_numbers((name, getattr(self, name)) for name in ("tol", "radius", "fd_step", "max_radius",
                                                                           "branch_radius", "branch_max_radius"))
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        for name in ("max_iter", "stall_iter"):
+            value = getattr(self, name)
+            if (value is not None or name == "max_iter") and (
+                    isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
 
 class Linearization(Protocol):
@@ -153,6 +161,7 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
     max_radius = settings.branch_max_radius if symmetric else settings.max_radius
     prev = None  # the previous iterate, its linearization and full step: (state, lin, dz, step)
     lin = None
+    first_step, smallest = None, math.inf
     it = 0
     for it in range(1, settings.max_iter + 1):
         try:
@@ -178,6 +187,12 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
             message = "non-finite Newton step"
             break
         step = float(np.abs(dz).max())
+        first_step = step if first_step is None else first_step
+        smallest = min(smallest, step)
+        if settings.stall_iter is not None and it >= settings.stall_iter and smallest > 0.5 * first_step:
+            message = (f"stalled: no full Newton step below half the first ({first_step:.3g}) in "
+                       f"{it} iterations (the start is outside the {kind}'s basin)")
+            break
         if prev is not None and step > prev[-1]:  # diverging: the full Newton step grew
             if symmetric:
                 radius = settings.branch_radius  # back to the first cap, no lower

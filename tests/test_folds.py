@@ -59,7 +59,8 @@ def test_fold_settings_and_start_are_checked(onset):
     case, _ = onset
     for bad, match in ((dict(tol=0.0), "tol must be a positive number, got 0.0"),
                        (dict(radius=float("nan")), "radius must be a positive number, got nan"),
-                       (dict(max_iter=0), "max_iter must be an integer >= 1, got 0")):
+                       (dict(max_iter=0), "max_iter must be an integer >= 1, got 0"),
+                       (dict(stall_iter=2.5), "stall_iter must be an integer >= 1, got 2.5")):
         with pytest.raises(ValueError, match=match):
             FoldSettings(**bad)
     with pytest.raises(TypeError, match="start must be an Equilibrium or a SolverState, got dict"):
@@ -188,6 +189,8 @@ def test_an_asymmetric_sliders_sharp_end_is_walked_to(skewed, skewed_end):
     end = down.first_loss
     start = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4)))
     assert locate_end(case, start).converged is False  # the augmented Newton alone
+    stalled = locate_end(case, start, FoldSettings(stall_iter=6))  # given up early (the dataset's WARM_END)
+    assert not stalled.converged and stalled.iterations == 6 and "stalled" in stalled.message, stalled.message
     tol = physics.ContinuationSettings().boundary_tol
     for st, approach, points in ((start, "fallback", 5), (jump, "first", 9)):
         r = locate_end(case, st, approach=approach)
