@@ -536,7 +536,8 @@ WARM_FOLD = FoldSettings(max_iter=20, radius=0.1)
 WARM_END = dataclasses.replace(WARM_FOLD, stall_iter=6)
 
 
-def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, guesses=None) -> None:
+def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, guesses=None,
+                  starts: dict | None = None) -> None:
     """Mode "boundaries": the design's onset and end and the flying state at the low end of
     the TP range, no full trace, into ``rec`` (points: the start, the onset and the end
     equilibria, each with a message saying how it was found; boundaries: the onset and the
@@ -559,11 +560,11 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     "first"; the sharp folds of skewed designs are often not reached from a neighbour's), else
     (or if that fails) the trace's way, the branch followed down to its first loss.
     Without ``warm``: the trace's own path (:meth:`physics.Case.trace` with
-    ``boundaries_only``).  ``guesses`` (onset TP, end TP, margin nm, and optionally the
-    attitudes to start from there: a surrogate's prediction; the last a dict of
-    :class:`physics.equilibrium.AttitudeGuess` as :meth:`physics.Case.locate` takes it)
-    replace the neighbour's TP as the place to search near, and with them the search near
-    them replaces the cold trace.  ``rec["states"]`` gets this design's
+    ``boundaries_only``).  ``guesses`` (onset TP, end TP, margin nm: a surrogate's
+    prediction) replace the neighbour's TP as the place to search near, and with them the
+    search near them replaces the cold trace; ``starts``, the attitudes to start that search
+    from (a dict of :class:`physics.equilibrium.AttitudeGuess` as
+    :meth:`physics.Case.locate` takes it).  ``rec["states"]`` gets this design's
     states for its neighbours, ``rec["pieces"]`` the branch pieces a search near the guesses
     followed (name -> :class:`physics.arclength.Branch`)."""
     from .continuation import JUMP_PAST_FOLD_NM, below_onset, jump_case, sweep_case
@@ -619,15 +620,13 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
                    f"{r.kind} solved for directly from design {src}'s neighbourhood{which} in {r.effort}")
     searched_end = False  # the contact branch was followed down already
     if onset is None and (warm.get("onset") is not None or guesses is not None):  # chained, then solved for
-        starts = None
         if guesses is not None:
-            on_guess, end_guess, margin, *rest = guesses
-            starts = rest[0] if rest else None
+            on_guess, end_guess, margin = guesses
             near = "the guesses"
         else:
             on_guess = float(warm["onset"].v[3]) / NM
             end_guess = float(warm["end"].v[3]) / NM if warm.get("end") is not None else t0
-            margin, near = 1.0, f"design {src}'s"
+            margin, near, starts = 1.0, f"design {src}'s", None
         lb = case.locate(on_guess, end_guess, tp_range, margin_nm=margin, starts=starts)
         rec["solves"] += lb.equilibria
         rec["pieces"] = lb.pieces

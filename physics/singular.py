@@ -77,10 +77,10 @@ class FoldSettings:
     def __post_init__(self):
         check_positive_numbers((name, getattr(self, name)) for name in ("tol", "radius", "fd_step", "max_radius",
                                                                           "branch_radius", "branch_max_radius"))
-        for name in ("max_iter", "stall_iter"):
-            value = getattr(self, name)
-            if (value is not None or name == "max_iter") and (
-                    isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        for name, value in (("max_iter", self.max_iter), ("stall_iter", self.stall_iter)):
+            if value is None and name == "stall_iter":  # off
+                continue
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
 

@@ -90,7 +90,7 @@ def verify_design(space_dict: dict, design: dict, onset_guess: float, end_guess:
         case = design_case(space, design)
         seeds = {k: AttitudeGuess(**v) for k, v in (starts or {}).items()}
         locate_design(case, tuple(space.parameters["tp_nm"]), {"design_id": 0, **case_inputs(case)}, warm, found,
-                      guesses=(onset_guess, end_guess, margin_nm, seeds))
+                      guesses=(onset_guess, end_guess, margin_nm), starts=seeds)
     except Exception as exc:  # record the failure, don't lose the batch
         rec["failed"] = True
         rec["messages"].append(f"{type(exc).__name__}: {exc}")
