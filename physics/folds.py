@@ -281,7 +281,8 @@ def _start_state(case, start) -> SolverState:
 class _SliderLinearization:
     """The slider at (p, v): one sparse factorization of the pressure Jacobian, the pressure
     correction dp0 and sensitivities Z, the reduced residual g = G + G_P dp0 and Jacobian S
-    (scaled), and d(S_qq phi)/dz_k by finite differences (see the module docstring)."""
+    (scaled), and sigma's gradient terms psi^T d(S_qq phi) by one finite difference of the
+    Jacobian (:meth:`psi_dSqq_phi`; see the module docstring)."""
 
     def __init__(self, problem: SliderProblem, p, v):
         model = problem.model
