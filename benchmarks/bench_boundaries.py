@@ -42,7 +42,8 @@ def first_losses(bd) -> dict:
 
 
 def how(message: str) -> str:
-    for key, label in (("solved for directly", "solved for from a neighbour's"), ("located near", "located near a "
+    for key, label in (("followed in roll", "from a neighbour's, followed in roll"),
+                       ("solved for directly", "solved for from a neighbour's"), ("located near", "located near a "
                        "neighbour's"), ("walked", "walked from the jump to its fold"),
                        ("followed", "the trace's path (cold)")):
         if key in message:

@@ -111,12 +111,13 @@ class Case:
 
         return locate_fold(self, start, settings)
 
-    def end(self, start, settings=None):
+    def end(self, start, settings=None, approach=None):
         """The end of the contact branch near ``start`` (point C: a symmetric branch point or
-        a fold), located directly (:func:`physics.folds.locate_end`)."""
+        a fold), located directly (:func:`physics.folds.locate_end`; ``approach``: how a
+        sharp fold is walked to, there)."""
         from .folds import locate_end
 
-        return locate_end(self, start, settings)
+        return locate_end(self, start, settings, approach)
 
     def locate(self, onset_guess: float, end_guess: float | None = None, tp_nm=(0.0, 45.0), settings=None,
                margin_nm: float = 1.0, chain_step_nm: float = 5.0, method: str = "direct", starts=None):

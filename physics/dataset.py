@@ -613,8 +613,11 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
             side = np.sign(jump.roll_urad)
             if np.sign(st.v[2]) != side:
                 st, which = warm["end_mirror"], " (from the neighbours whose end rolls as its jump does)"
-        r = direct(locate_end, st, lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm
-                   and below_onset(e, d_on) and (side is None or np.sign(e.roll_urad) == side), WARM_END)
+        # (on an asymmetric slider, where the fold system does not converge from there, the
+        # branch at that roll followed in roll to its fold: a sharp end's basin is small)
+        r = direct(lambda c, state, settings: locate_end(c, state, settings, approach="roll"), st,
+                   lambda e: t0 - tol <= e.protrusion_nm <= onset[0].tp_nm and below_onset(e, d_on)
+                   and (side is None or np.sign(e.roll_urad) == side), WARM_END)
         if r is not None:
             end = (r.boundary(0),
                    f"{r.kind} solved for directly from design {src}'s neighbourhood{which} in {r.effort}")

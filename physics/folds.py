@@ -62,8 +62,8 @@ from .equilibrium import (
 )
 from .singular import FoldSettings, solve_singular
 
-__all__ = ["Approach", "FoldResult", "FoldSettings", "SliderProblem", "approach_fold", "locate_end", "locate_fold",
-           "mirror_symmetric"]
+__all__ = ["Approach", "FoldResult", "FoldSettings", "SliderProblem", "approach_fold", "approach_fold_in_roll",
+           "locate_end", "locate_fold", "mirror_symmetric"]
 
 
 @dataclass
@@ -83,7 +83,8 @@ class FoldResult:
     message: str
     history: list = field(default_factory=list)
     kind: str = "fold"  # or "branch point (symmetric)" (see locate_end)
-    approach_points: int = 0  # equilibria of :func:`approach_fold` before the augmented Newton
+    approach_points: int = 0  # equilibria of the walk to the fold before the augmented Newton
+    approach: str | None = None  # that walk: "arclength" (approach_fold) or "roll" (approach_fold_in_roll)
 
     @property
     def solves(self) -> int:
@@ -100,7 +101,8 @@ class FoldResult:
     @property
     def effort(self) -> str:
         """The cost in words, for messages."""
-        walk = f", after the branch was followed {self.approach_points} points" if self.approach_points else ""
+        how = " in roll" if self.approach == "roll" else ""
+        walk = f", after the branch was followed{how} {self.approach_points} points" if self.approach_points else ""
         return f"{self.iterations} iterations{walk}"
 
 
@@ -131,33 +133,38 @@ def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | 
     branch the walk finds that branch's fold): "first" follows the branch from ``start`` to
     near its TP minimum (:func:`approach_fold`) and solves the fold system from there;
     "fallback" does so only where the fold system from ``start`` does not converge.
+    "roll" (for a ``start`` off the branch too, e.g. a neighbour's end): where the fold
+    system from ``start`` does not converge, the branch at ``start``'s roll and on in roll
+    to near its TP minimum (:func:`approach_fold_in_roll`), then the fold system.
     ``approach_points`` and ``factorizations`` count the walk, ``message`` says so."""
-    if approach not in (None, "first", "fallback"):
-        raise ValueError(f"approach must be None, 'first' or 'fallback', got {approach!r}")
+    if approach not in (None, "first", "fallback", "roll"):
+        raise ValueError(f"approach must be None, 'first', 'fallback' or 'roll', got {approach!r}")
     settings = settings or FoldSettings()
     state = _start_state(case, start)
     sym = abs(state.v[2]) < 1e-3 * 1e-6 and mirror_symmetric(case.model)
     if sym or approach is None:
         return _solve(case, state, settings, symmetric=sym)
     first = None
-    if approach == "fallback":
+    if approach in ("fallback", "roll"):
         first = _solve(case, state, settings, symmetric=False)
         if first.converged:
             return first
-    walk = approach_fold(case, state, toward=-1)
+    walk = approach_fold_in_roll(case, state) if approach == "roll" else approach_fold(case, state, toward=-1)
     if walk.state is None:
         if first is None:
             return FoldResult(False, math.nan, None, 0, walk.factorizations, f"the branch not approached: "
-                              f"{walk.message}", approach_points=walk.points)
+                              f"{walk.message}", approach_points=walk.points, approach="arclength")
         first.message += f"; the branch not approached either ({walk.message})"
         first.factorizations += walk.factorizations
         first.approach_points = walk.points
+        first.approach = "roll" if approach == "roll" else "arclength"
         return first
     # from the walk's end the fold is within ~0.1 (scaled) in roll: a first step up to that
     r = _solve(case, walk.state, dataclasses.replace(settings, radius=max(settings.radius, 0.1)), symmetric=False)
     r.message = f"{r.message} ({walk.message})"
     r.factorizations += walk.factorizations
     r.approach_points = walk.points
+    r.approach = "roll" if approach == "roll" else "arclength"
     if first is not None:
         r.message += f"; from the start: {first.message} in {first.iterations} iterations"
         r.iterations += first.iterations
@@ -250,6 +257,76 @@ def approach_fold(case, start: Equilibrium | SolverState, toward: int = -1, ds: 
     return Approach(SolverState(st[0].p_int, st[0].v, model.shape), points, nfac,
                     f"the branch followed for {points} points toward its TP "
                     f"{'minimum' if toward < 0 else 'maximum'} (not within {tol_nm} nm)")
+
+
+def approach_fold_in_roll(case, start: Equilibrium | SolverState, first_step_urad: float = 5.0,
+                          tol_nm: float = 0.005, max_points: int = 10, max_iter: int = 15,
+                          max_tp_change_nm: float = 1.5) -> Approach:
+    """The equilibrium branch at ``start``'s roll, then followed in roll to the minimum of
+    TP on it: the sharp fold that ends a skewed slider's contact branch, where TP turns
+    within ~1 nm while the roll runs on by 20-40 urad, is a regular minimum of TP(roll).
+
+    Each point is a Newton solve at fixed roll with TP free (h_te, pitch, TP; at most
+    ``max_iter`` iterations), from the last one moved along d(state)/d(roll) (the
+    sensitivities of its factorization); the first step is ``first_step_urad`` down the
+    slope dTP/droll, the next ones the secant step to dTP/droll = 0 (at most 4x the last;
+    doubling where the slope's secant does not curve up).  Stops when the predicted TP
+    change to the minimum is below ``tol_nm`` (the start for the fold system: within its
+    basin).  ``start`` need not lie on the branch (a neighbour's end): its roll is held
+    and the rest solved for; a roll where there is no such equilibrium (e.g. near 0, off
+    the branch) gives ``state`` None with a message, and so does a point more than
+    ``max_tp_change_nm`` from ``start``'s TP: with TP free, Newton or the walk can reach
+    another branch of the same roll, e.g. the mirror-image sibling of a skewed design's
+    contact branch, whose fold lies 2-6 nm lower (femto-six's design 133: 5.4 nm instead of
+    11.0 without this).  No check of stability on the way: the caller checks the fold it
+    leads to."""
+    from .equilibrium import URAD, SolverSettings, newton, sensitivity
+
+    check_positive_numbers((("first_step_urad", first_step_urad), ("tol_nm", tol_nm),
+                            ("max_tp_change_nm", max_tp_change_nm)))
+    state = _start_state(case, start)
+    tp0 = float(state.v[3]) / NM
+    model, free = case.model, (0, 1, 3)  # roll held
+    settings = SolverSettings(max_iter=max_iter)
+
+    def solve(p, v):
+        return newton(model, p, v, free, case.conditions, settings, case.interface_forces)
+
+    def along_roll(res):
+        G_v, P_v = sensitivity(res)  # SI, the pressure re-equilibrated
+        dv = np.insert(-np.linalg.solve(G_v[:, [0, 1, 3]], G_v[:, 2]), 2, 1.0)  # d(h, pitch, roll, TP)/d roll
+        return dv, P_v @ dv
+
+    res = solve(state.p, state.v)
+    nfac, points = res.factorizations, 1
+    history = []  # (roll, dTP/droll) per point
+    step = 0.0
+    while res.converged:
+        if abs(res.v[3] / NM - tp0) > max_tp_change_nm:
+            return Approach(None, points, nfac, f"the walk in roll left the start's neighbourhood (TP "
+                            f"{res.v[3] / NM:.3f} nm, the start's {tp0:.3f} nm): another branch")
+        dv, dp = along_roll(res)
+        history.append((float(res.v[2]), float(dv[3])))
+        if len(history) == 1:
+            step = -math.copysign(first_step_urad * URAD, dv[3])
+        else:
+            (r0, m0), (r1, m1) = history[-2:]
+            last = abs(r1 - r0)
+            curv = (m1 - m0) / (r1 - r0)
+            step = -m1 / curv if curv > 0 else -math.copysign(2 * last, m1)
+            step = float(np.clip(step, -4 * last, 4 * last))
+            if abs(m1 * step / 2) / NM < tol_nm:
+                return Approach(SolverState(res.p_int, res.v, model.shape), points, nfac,
+                                f"the branch followed in roll to within {tol_nm} nm of its TP minimum in "
+                                f"{points} points")
+        if points >= max_points:
+            return Approach(SolverState(res.p_int, res.v, model.shape), points, nfac,
+                            f"the branch followed in roll for {points} points (not within {tol_nm} nm)")
+        res = solve(res.p_int + dp * step, res.v + dv * step)
+        nfac += res.factorizations
+        points += 1
+    roll = res.v[2] / URAD
+    return Approach(None, points, nfac, f"no equilibrium at roll {roll:.1f} urad with TP free ({res.message})")
 
 
 def mirror_symmetric(model, rtol: float = 1e-9) -> bool:

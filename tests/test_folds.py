@@ -207,22 +207,50 @@ def test_an_asymmetric_sliders_sharp_end_is_walked_to(skewed, skewed_end):
         approach_fold(case, start, toward=0)
 
 
-def test_a_boundaries_design_walks_to_the_end_its_neighbour_does_not_reach(skewed, skewed_end):
+def test_a_sharp_end_is_followed_in_roll_from_off_its_branch(skewed, skewed_end):
+    """A neighbour's fitted end is off this design's branch (here the state 0.4 nm above the
+    skewed slider's sharp end, moved by 0.05 nm, 0.3 and 3 urad, 0.2 nm in TP), outside the
+    fold system's basin: approach="roll" holds its roll, solves h, pitch and TP there and
+    follows the branch in roll to TP's minimum, then the fold system (reference: the sweep's
+    end, det K bisected to 0.01 nm); a walk that strays further in TP than allowed from the
+    start (another branch) is refused."""
+    from physics.folds import approach_fold_in_roll
+
+    case, _ = skewed
+    _, down = skewed_end
+    end = down.first_loss
+    near = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4))).state
+    off = dataclasses.replace(near, v=near.v + np.array([0.05e-9, 0.3e-6, 3e-6, 0.2e-9]))
+    r = locate_end(case, off, FoldSettings(stall_iter=6, radius=0.1), approach="roll")
+    assert r.converged and r.kind == "fold" and r.approach == "roll", r.message
+    assert 0 < r.approach_points <= 6 and "in roll" in r.effort
+    assert abs(r.tp_nm - end.tp_nm) < physics.ContinuationSettings().boundary_tol
+    w = approach_fold_in_roll(case, off, max_tp_change_nm=1e-3)
+    assert w.state is None and "left the start's neighbourhood" in w.message, w.message
+
+
+@pytest.mark.parametrize("neighbour", ["0.4 nm above", "7.5 nm above"])
+def test_a_boundaries_design_reaches_the_end_its_neighbour_does_not(skewed, skewed_end, neighbour):
     """Mode "boundaries" (physics.dataset.locate_design) with a neighbour's end state the
-    fold system does not converge from (the skewed slider's contact state 0.4 nm above its
-    sharp end): the end is walked to from the jump past the onset and solved for, equal
-    to the sweep's (0.01 nm), the design's record says so."""
+    fold system does not converge from: from the skewed slider's contact state 0.4 nm above
+    its sharp end the branch is followed in roll to the fold; from the jump's state 7.5 nm
+    above, that walk strays too far in TP (physics.folds.approach_fold_in_roll's
+    max_tp_change_nm) and the end is walked to from the jump past the onset along the
+    branch instead.  Either way equal to the sweep's (0.01 nm), the record says how."""
     from physics.dataset import case_inputs, locate_design
 
     case, bd = skewed
-    _, down = skewed_end
+    jump, down = skewed_end
     end = down.first_loss
-    near = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4)))
-    warm = {"design_id": 7, "start": None, "onset": bd.point.state, "end": near.state}
+    if neighbour == "0.4 nm above":
+        state, how = min(down.points, key=lambda e: abs(e.protrusion_nm - (end.tp_nm + 0.4))).state, "in roll"
+    else:
+        state, how = jump.state, "walked from the jump"
+    warm = {"design_id": 7, "start": None, "onset": bd.point.state, "end": state}
     rec = {"points": [], "boundaries": [], "solves": 0, "states": None}
     locate_design(case, (0.0, 45.0), {"design_id": 0, **case_inputs(case)}, warm, rec)
     row = next(p for p in rec["points"] if p["branch_kind"] == "contact_down")
-    assert "walked from the jump" in row["message"], row["message"]
+    assert how in row["message"], row["message"]
     assert abs(row["tp_nm"] - end.tp_nm) < physics.ContinuationSettings().boundary_tol
     assert rec["states"]["end"] is not None
 
