@@ -528,11 +528,12 @@ def _trace_rows(case, tp_range, base, rec) -> None:
 # that has not by 20 is too far
 WARM_FOLD = FoldSettings(max_iter=20, radius=0.1)
 # the end from the neighbours': a skewed design's sharp fold from 0.3-3 nm off crawls under
-# the trust region (its full step flat for all 20 iterations) and is walked to from the jump
-# after all; one whose full step has not halved in 6 iterations is given up then (on
-# femto-six's first 64 designs, each end from the designs before it on the path: 1,131 ->
-# 846 solves and 10 % of the seconds for the 60 ends; 2 of the 28 slow ones, converging in
-# 14 and 18, walked instead)
+# the trust region (its full step flat for all 20 iterations); one whose full step has not
+# halved in 6 iterations is given up then, for the branch followed in roll from the same
+# state (locate_end's approach "roll") or else walked from the jump (on femto-six's first 64
+# designs, each end from the designs before it on the path, the stall alone: 1,131 -> 846
+# solves and 10 % of the seconds for the 60 ends; 2 of the 28 slow ones, converging in 14
+# and 18, go the other way instead)
 WARM_END = dataclasses.replace(WARM_FOLD, stall_iter=6)
 
 
@@ -546,7 +547,8 @@ def locate_design(case, tp_range, base: dict, warm: dict | None, rec: dict, gues
     With ``warm`` (a finished neighbour's ``states``: its start, onset and end solver
     states, and its ``design_id``) each is solved for from the neighbour's: the start by a
     warm Newton solve, the onset by the fold system (:func:`physics.folds.locate_fold`),
-    the end by :func:`physics.folds.locate_end`; a fold is accepted on the flying branch
+    the end by :func:`physics.folds.locate_end` (on an asymmetric slider, where that stalls,
+    the branch followed in roll from there: its ``approach`` "roll"); a fold is accepted on the flying branch
     (d* > 0) inside the TP range, an end in solid contact (:func:`physics.continuation.below_onset`,
     as :func:`physics.locate_boundaries` asks) between the range's start and the onset,
     each with the settings :data:`WARM_FOLD` (the end :data:`WARM_END`).  Where the neighbours' ends roll both ways

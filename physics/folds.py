@@ -149,22 +149,23 @@ def locate_end(case, start: Equilibrium | SolverState, settings: FoldSettings | 
         first = _solve(case, state, settings, symmetric=False)
         if first.converged:
             return first
-    walk = approach_fold_in_roll(case, state) if approach == "roll" else approach_fold(case, state, toward=-1)
+    along = "roll" if approach == "roll" else "arclength"
+    walk = approach_fold_in_roll(case, state) if along == "roll" else approach_fold(case, state, toward=-1)
     if walk.state is None:
         if first is None:
             return FoldResult(False, math.nan, None, 0, walk.factorizations, f"the branch not approached: "
-                              f"{walk.message}", approach_points=walk.points, approach="arclength")
+                              f"{walk.message}", approach_points=walk.points, approach=along)
         first.message += f"; the branch not approached either ({walk.message})"
         first.factorizations += walk.factorizations
         first.approach_points = walk.points
-        first.approach = "roll" if approach == "roll" else "arclength"
+        first.approach = along
         return first
     # from the walk's end the fold is within ~0.1 (scaled) in roll: a first step up to that
     r = _solve(case, walk.state, dataclasses.replace(settings, radius=max(settings.radius, 0.1)), symmetric=False)
     r.message = f"{r.message} ({walk.message})"
     r.factorizations += walk.factorizations
     r.approach_points = walk.points
-    r.approach = "roll" if approach == "roll" else "arclength"
+    r.approach = along
     if first is not None:
         r.message += f"; from the start: {first.message} in {first.iterations} iterations"
         r.iterations += first.iterations
@@ -305,7 +306,10 @@ def approach_fold_in_roll(case, start: Equilibrium | SolverState, first_step_ura
         if abs(res.v[3] / NM - tp0) > max_tp_change_nm:
             return Approach(None, points, nfac, f"the walk in roll left the start's neighbourhood (TP "
                             f"{res.v[3] / NM:.3f} nm, the start's {tp0:.3f} nm): another branch")
-        dv, dp = along_roll(res)
+        try:
+            dv, dp = along_roll(res)
+        except np.linalg.LinAlgError:  # the branch turns in roll here: not a minimum of TP(roll)
+            return Approach(None, points, nfac, f"the branch turns in roll at {res.v[2] / URAD:.1f} urad")
         history.append((float(res.v[2]), float(dv[3])))
         if len(history) == 1:
             step = -math.copysign(first_step_urad * URAD, dv[3])
