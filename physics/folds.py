@@ -381,7 +381,6 @@ class _SliderLinearization:
         self.dp0 = lu.solve(-ev.R)  # the pressure correction
         self.g = bal.G + bal.G_P @ self.dp0
         self._base = None  # (phi, S_qq phi at the point) for dSqq_phi
-        self._adjoint = None  # (phi, psi, result) of psi_dSqq_phi
 
     def psi_dSqq_phi(self, phi, psi):
         """(psi^T d(S_qq phi)/dz_k for the four z_k, psi^T of the change of S_qq phi as the
@@ -397,8 +396,6 @@ class _SliderLinearization:
         dp0).  Requires the model's Jacobian to be the derivative of its residual (the
         equilibrium Newton converges quadratically on it; tests/test_folds.py compares the
         two forms)."""
-        if self._adjoint is not None and self._adjoint[0] is phi and self._adjoint[1] is psi:
-            return self._adjoint[2]
         problem, model, scale, eps = self.problem, self.problem.model, self.problem.scale, self.problem.eps
         ev, bal, lu = self.ev, self.bal, self.lu
         phi_v = scale[:3] * phi
@@ -411,9 +408,7 @@ class _SliderLinearization:
         balk = force_balance(model, evk, pk, vk, problem.conditions, problem.forces)
         d_p = (evk.R_P.T @ psi_p - ev.R_P.T @ psi_p + (balk.G_P - bal.G_P).T @ psi) / eps
         d_v = ((evk.R_v - ev.R_v).T @ psi_p + (balk.G_v - bal.G_v).T @ psi) / eps
-        out = (d_p @ self.Zv + d_v * scale, float(d_p @ self.dp0))
-        self._adjoint = (phi, psi, out)
-        return out
+        return d_p @ self.Zv + d_v * scale, float(d_p @ self.dp0)
 
     def dSqq_phi(self, phi, k):
         """d(S_qq phi)/dz_k by a difference along z_k, the pressure along Z_k: the

@@ -175,11 +175,11 @@ def solve_singular(problem: SingularProblem, state, settings: FoldSettings | Non
             message = f"singular bordered system (the start is not near a regular {kind})"
             break
         S = lin.S
-        grad = _sigma_grad(lin, phi, psi, free, n)
+        grad, residual = _sigma_terms(lin, sigma, phi, psi, free, n)
         dz = np.zeros(n + 1)
         try:
             A = np.vstack([S[np.ix_(rows, free)], grad[free]])
-            dz[free] = np.linalg.solve(A, np.append(-lin.g[rows], -_sigma_newton(lin, sigma, phi, psi)))
+            dz[free] = np.linalg.solve(A, np.append(-lin.g[rows], -residual))
         except np.linalg.LinAlgError:
             message = f"singular augmented system (a degenerate {kind}, e.g. a cusp)"
             break
@@ -251,25 +251,28 @@ def _bordered(lin, n: int, mode: int | None, bc=None):
     return sol[n], sol[:n], np.linalg.solve(M.T, unit)[:n], (b, c)
 
 
-def _sigma_newton(lin, sigma: float, phi, psi) -> float:
+def _sigma_residual(lin, sigma: float, phi, psi) -> float:
     """sigma with its first-order change as the problem's own hidden unknowns take the
-    correction its step gives them (the slider's pressure: ``dSqq_phi_hidden``; a problem
-    without such unknowns: sigma itself), the sigma equation's residual for Newton."""
+    correction its step gives them (the slider's pressure; a problem without such unknowns:
+    sigma itself), the sigma equation's residual for Newton."""
     if hasattr(lin, "psi_dSqq_phi"):
         return float(sigma - lin.psi_dSqq_phi(phi, psi)[1])
     hidden = getattr(lin, "dSqq_phi_hidden", None)
     return float(sigma - psi @ hidden(phi)) if hidden is not None else float(sigma)
 
 
-def _sigma_grad(lin, phi, psi, free, n: int) -> np.ndarray:
-    """d sigma / dz_k = -psi^T (d g_q / dz_k) phi for the ``free`` k (0 elsewhere)."""
+def _sigma_terms(lin, sigma: float, phi, psi, free, n: int) -> tuple[np.ndarray, float]:
+    """d sigma / dz_k = -psi^T (d g_q / dz_k) phi for the ``free`` k (0 elsewhere), and the
+    sigma equation's residual (:func:`_sigma_residual`): from one ``psi_dSqq_phi`` where
+    the linearization offers it, else one ``dSqq_phi`` per direction."""
     grad = np.zeros(n + 1)
     if hasattr(lin, "psi_dSqq_phi"):
-        grad[free] = -lin.psi_dSqq_phi(phi, psi)[0][free]
-        return grad
+        d, hidden = lin.psi_dSqq_phi(phi, psi)
+        grad[free] = -d[free]
+        return grad, float(sigma - hidden)
     for k in free:
         grad[k] = -psi @ lin.dSqq_phi(phi, int(k))
-    return grad
+    return grad, _sigma_residual(lin, sigma, phi, psi)
 
 
 @dataclass
@@ -347,8 +350,8 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
         prob = problem_at(mu)
         lin = prob.linearize(st)
         sigma, phi, psi, bc = _bordered(lin, n, mode)
-        grad = _sigma_grad(lin, phi, psi, free, n)
-        F = np.append(lin.g[rows], _sigma_newton(lin, sigma, phi, psi))
+        grad, residual = _sigma_terms(lin, sigma, phi, psi, free, n)
+        F = np.append(lin.g[rows], residual)
         J = np.zeros((len(rows) + 1, len(free) + 1))
         J[:-1, :-1] = lin.S[np.ix_(rows, free)]
         J[-1, :-1] = grad[free]
@@ -356,7 +359,7 @@ def continue_singular(problem_at, state, mu0: float, mu_end: float, ds: float = 
         lin_h = prob_h.linearize_shifted(st, lin, h) if hasattr(prob_h, "linearize_shifted") else prob_h.linearize(st)
         curve.linearizations += 2
         sigma_h, phi_h, psi_h, _ = _bordered(lin_h, n, mode, bc)
-        J[:, -1] = (np.append(lin_h.g[rows], _sigma_newton(lin_h, sigma_h, phi_h, psi_h)) - F) / h
+        J[:, -1] = (np.append(lin_h.g[rows], _sigma_residual(lin_h, sigma_h, phi_h, psi_h)) - F) / h
         return prob, lin, lin_h, F, J
 
     def move(at, st, mu, dw):

@@ -267,9 +267,6 @@ def verify(model, designs, space=None, margin_sigma: float = 3.0, min_margin_nm:
     return Verification(table, _summary(table))
 
 
-ATTITUDE = ("fh_transducer_nm", "pitch_urad", "roll_urad")
-
-
 def start_attitudes(model, rows: list[dict], pred: dict, margins: np.ndarray, tp_range) -> list[dict]:
     """Per design, the surrogate's predicted attitudes where :func:`verify` starts the solver:
     {"flying": the stable flying state at TP = onset - margin, "contact": the stable contact
@@ -279,8 +276,13 @@ def start_attitudes(model, rows: list[dict], pred: dict, margins: np.ndarray, tp
     attitude among its targets) is left out, and the solver carries its state there instead.
     (From the predicted attitude one Newton solve, ~7 iterations, lands on the state; carried
     from TP = 0 in 5 nm steps it takes a cold start and 3-7 solves.)"""
+    import dataclasses
+
+    from physics.equilibrium import AttitudeGuess
+
+    attitude = [f.name for f in dataclasses.fields(AttitudeGuess)]  # what verify_design passes it
     out = [{} for _ in rows]
-    if not rows or not all(t in getattr(model, "targets", ()) for t in ATTITUDE) or not hasattr(model, "predict"):
+    if not rows or not all(t in getattr(model, "targets", ()) for t in attitude) or not hasattr(model, "predict"):
         return out
     lo, hi = tp_range
     at = {"flying": np.clip(pred["onset_tp_nm"] - margins, lo, hi),
@@ -296,7 +298,7 @@ def start_attitudes(model, rows: list[dict], pred: dict, margins: np.ndarray, tp
             slots = np.flatnonzero(pick[q])
             if len(slots):
                 j = slots[0] if name == "flying" else slots[np.argmax(st["s"][q, slots])]
-                out[i][name] = {t: float(st[t][q, j]) for t in ATTITUDE}
+                out[i][name] = {t: float(st[t][q, j]) for t in attitude}
     return out
 
 
